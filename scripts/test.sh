@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The test command: creates .venv when absent, installs with the test extras, runs ruff and the suite.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade pip >/dev/null
+.venv/bin/python -m pip install -q -e '.[test,bench]'
+.venv/bin/ruff check branchbench tests scripts
+.venv/bin/ruff format --check branchbench tests scripts
+.venv/bin/python -m pytest -q "$@"
