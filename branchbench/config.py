@@ -39,6 +39,28 @@ class SceneConfig(_Section):
     )
     timestep_s: float = Field(0.002, gt=0, le=0.01, description="MuJoCo physics step [s].")
     gravity_m_s2: float = Field(9.81, ge=0, description="Gravity magnitude, along -z [m/s^2].")
+    joint_kp_nm_rad: tuple[float, float, float, float, float, float] = Field(
+        (6000.0, 6000.0, 4000.0, 1500.0, 1500.0, 1000.0),
+        description="Position actuator stiffness per UR5 joint [N m/rad] (torques clipped to the URDF effort).",
+    )
+    joint_dampratio: float = Field(1.0, gt=0, description="Position actuator damping ratio [-].")
+    joint_armature_kg_m2: float = Field(
+        0.1, ge=0, description="Joint armature (reflected rotor inertia) added to every arm joint [kg m^2]."
+    )
+    gripper_mass_kg: float = Field(1.2, gt=0, description="Mass of FT300 + gripper below the sensor [kg].")
+    grasp_offset_m: float = Field(
+        0.15, gt=0, description="Distance from tool0 (sensor flange) to the grasp point along tool0 z [m]."
+    )
+    constraint_timeconst_s: float = Field(
+        1e-4,
+        gt=0,
+        description="solref time constant of the rod's edge equality and of the grasp connects [s]; the default "
+        "0.02 lets the light rod stretch ~15% under load.",
+    )
+    ik_seed_q_rad: tuple[float, float, float, float, float, float] = Field(
+        (0.0, -1.2, 1.6, -0.4, 1.5708, 0.0),
+        description="Joint vector from which start IK begins (elbow up, wrist pointing forward) [rad].",
+    )
 
 
 class BranchConfig(_Section):
@@ -62,6 +84,9 @@ class BranchConfig(_Section):
     )
     slip_force_n: float = Field(
         100.0, gt=0, description="Grasp force above which the branch slips out of the gripper [N]."
+    )
+    slip_record_s: float = Field(
+        0.5, ge=0, description="Simulated time recorded after a slip, arm holding still (force drop) [s]."
     )
 
     @property
@@ -143,6 +168,15 @@ class ServoConfig(_Section):
     damping: float = Field(1e-3, ge=0, description="Damped pseudo-inverse lambda^2 [-].")
     max_joint_speed_rad_s: float = Field(1.0, gt=0, description="Joint speed limit [rad/s].")
     max_tool_speed_m_s: float = Field(0.05, gt=0, description="End-effector linear speed limit [m/s].")
+    max_tool_angular_speed_rad_s: float = Field(
+        0.5, gt=0, description="End-effector angular speed limit [rad/s]."
+    )
+    max_tracking_error_rad: float = Field(
+        0.05, gt=0, description="Anti-windup: joint command stays within this of the measured joints [rad]."
+    )
+    stuck_progress_m: float = Field(
+        0.001, gt=0, description="Error decrease that counts as progress towards a waypoint [m]."
+    )
     position_tolerance_m: float = Field(0.01, gt=0, description="Waypoint reached: position error [m].")
     orientation_tolerance_rad: float = Field(0.05, gt=0, description="Waypoint reached: angle error [rad].")
     waypoint_timeout_s: float = Field(10.0, gt=0, description="Give up on one waypoint after this [s].")
@@ -157,6 +191,9 @@ class SensingConfig(_Section):
         "per_axis", description="'per_axis': any |F_i| > bound (the paper's -40..40 N); 'norm': |F| > bound."
     )
     noise_std_n: float = Field(0.3, ge=0, description="Gaussian force noise standard deviation [N].")
+    torque_noise_std_nm: float = Field(
+        0.005, ge=0, description="Gaussian torque noise standard deviation [N m] (FT300 datasheet order)."
+    )
     filter_cutoff_hz: float = Field(20.0, gt=0, description="First-order low-pass cutoff [Hz].")
     rate_hz: float = Field(100.0, gt=0, description="Sensor sample rate [Hz] (FT300: 100 Hz).")
 
