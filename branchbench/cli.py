@@ -25,9 +25,7 @@ app = typer.Typer(
     add_completion=False,
 )
 
-ConfigOpt = Annotated[
-    Path, typer.Option("--config", "-c", help="Experiment TOML file.", show_default=True)
-]
+ConfigOpt = Annotated[Path, typer.Option("--config", "-c", help="Experiment TOML file.", show_default=True)]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (overrides the config).")]
 
 

@@ -76,11 +76,14 @@ class BranchConfig(_Section):
     youngs_modulus_pa: float = Field(1.0e9, gt=0, description="Young's modulus E [Pa].")
     poisson_ratio: float = Field(0.3, gt=-1, lt=0.5, description="Poisson ratio (sets the twist stiffness).")
     density_kg_m3: float = Field(700.0, gt=0, description="Wood density [kg/m^3].")
-    damping: float = Field(0.05, ge=0, description="Rod elastic damping (MuJoCo flex elasticity damping) [s].")
+    damping: float = Field(
+        0.05, ge=0, description="Rod elastic damping (MuJoCo flex elasticity damping) [s]."
+    )
     segments: int = Field(20, ge=4, le=200, description="Number of rod edges between base and grasp point.")
     grasp: Literal["ball", "clamped"] = Field(
-        "ball", description="Grasp constraint: 'ball' (one connect, the branch may pivot in the fingers) or "
-        "'clamped' (three connects, no relative rotation)."
+        "ball",
+        description="Grasp constraint: 'ball' (one connect, the branch may pivot in the fingers) or "
+        "'clamped' (three connects, no relative rotation).",
     )
     slip_force_n: float = Field(
         100.0, gt=0, description="Grasp force above which the branch slips out of the gripper [N]."
@@ -143,13 +146,26 @@ class PlannerConfig(_Section):
     refine_iterations: int = Field(
         0, ge=0, description="Iterations to keep refining after the first solution (0: return it)."
     )
-    refine_time_s: float = Field(0.0, ge=0, description="Wall time to keep refining after first solution [s].")
+    refine_time_s: float = Field(
+        0.0, ge=0, description="Wall time to keep refining after first solution [s]."
+    )
     goal_bias: float = Field(0.05, ge=0, le=1, description="Probability of sampling the goal.")
     workspace_min_m: Vec3 = Field((0.2, -0.7, 0.0), description="Sampling box lower corner, base frame [m].")
     workspace_max_m: Vec3 = Field((1.0, 0.5, 0.9), description="Sampling box upper corner, base frame [m].")
     penalty_radius_m: float = Field(0.1, gt=0, description="Penalty radius r' around failed paths [m].")
     penalty_epsilon_m: float = Field(0.01, gt=0, description="Penalty epsilon [m] (c = 1/(d + eps)).")
     waypoint_spacing_m: float = Field(0.02, gt=0, description="Resampled waypoint spacing of a plan [m].")
+    max_time_s: float | None = Field(
+        None,
+        gt=0,
+        description="Wall-time budget of one search [s]; omit for iterations only (deterministic).",
+    )
+    exit_grid_m: float = Field(
+        0.02,
+        gt=0,
+        description="Spacing of the feasible-point grid that measures how far an infeasible "
+        "(caution/risky) start is from the safe zone, for leaving it downhill [m].",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> PlannerConfig:
@@ -163,7 +179,9 @@ class PlannerConfig(_Section):
 class ServoConfig(_Section):
     """Pose servo q_dot = J+ kp e."""
 
-    rate_hz: float = Field(250.0, gt=0, le=2000, description="Control rate [Hz].")
+    rate_hz: float = Field(
+        125.0, gt=0, le=2000, description="Control rate [Hz] (125 Hz: the UR5 CB3 controller's servo rate)."
+    )
     kp: float = Field(4.0, gt=0, description="Pose error gain [1/s].")
     damping: float = Field(1e-3, ge=0, description="Damped pseudo-inverse lambda^2 [-].")
     max_joint_speed_rad_s: float = Field(1.0, gt=0, description="Joint speed limit [rad/s].")
