@@ -73,7 +73,12 @@ class BranchConfig(_Section):
         0.10, ge=0, description="Free length of branch beyond the grasp point [m] (carries the flower)."
     )
     radius_m: float = Field(0.006, gt=0, description="Cross-section radius [m].")
-    youngs_modulus_pa: float = Field(1.0e9, gt=0, description="Young's modulus E [Pa].")
+    youngs_modulus_pa: float = Field(
+        4.5e9,
+        gt=0,
+        description="Young's modulus E [Pa]. Calibrated (README): straight start-goal segments peak at 28-44 N "
+        "per axis, pulling beyond reach slips.",
+    )
     poisson_ratio: float = Field(0.3, gt=-1, lt=0.5, description="Poisson ratio (sets the twist stiffness).")
     density_kg_m3: float = Field(700.0, gt=0, description="Wood density [kg/m^3].")
     damping: float = Field(

@@ -191,6 +191,7 @@ class SceneIds:
     vertex_qpos: np.ndarray  # (n_vertices, 3) qpos addresses of each free vertex's slides, -1 if pinned
     vertex_dof: np.ndarray  # (n_vertices, 3) dof addresses, -1 if pinned
     vertex_site: np.ndarray  # (n_vertices,) site ids, -1 if pinned
+    vertex_body: np.ndarray  # (n_vertices,) body ids, -1 if pinned
     flex: int
 
 
@@ -249,6 +250,7 @@ def build_scene(cfg: ExperimentConfig) -> Scene:
     vq = -np.ones((geo.n_vertices, 3), dtype=int)
     vd = -np.ones((geo.n_vertices, 3), dtype=int)
     vs = -np.ones(geo.n_vertices, dtype=int)
+    vb = -np.ones(geo.n_vertices, dtype=int)
     for i in range(2, geo.n_vertices):
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{BRANCH_PREFIX}{ROD_NAME}_{i}")
         j0 = model.body_jntadr[b]
@@ -257,6 +259,7 @@ def build_scene(cfg: ExperimentConfig) -> Scene:
         vq[i] = model.jnt_qposadr[j0 : j0 + 3]
         vd[i] = model.jnt_dofadr[j0 : j0 + 3]
         vs[i] = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"{BRANCH_PREFIX}v{i}")
+        vb[i] = b
 
     def sid(name: str) -> int:
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
@@ -281,6 +284,7 @@ def build_scene(cfg: ExperimentConfig) -> Scene:
         vertex_qpos=vq,
         vertex_dof=vd,
         vertex_site=vs,
+        vertex_body=vb,
         flex=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, f"{BRANCH_PREFIX}{ROD_NAME}"),
     )
     return Scene(
@@ -299,11 +303,11 @@ def check_warnings(data: mujoco.MjData, t_s: float) -> None:
     Raises:
         SimulationError: naming the warning and the simulation time.
     """
-    for i, w in enumerate(data.warning):
-        if w.number > 0:
-            kind = mujoco.mjtWarning(i).name
-            raise SimulationError(
-                f"MuJoCo warning {kind} (x{w.number}, info {w.lastinfo}) at t = {t_s:.3f} s"
-            )
-    if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
+    counts = data.warning.number  # (mjNWARNING,) vectorised view: this runs after every physics batch
+    if counts.any():
+        i = int(np.flatnonzero(counts)[0])
+        kind = mujoco.mjtWarning(i).name
+        info = data.warning[i].lastinfo
+        raise SimulationError(f"MuJoCo warning {kind} (x{counts[i]}, info {info}) at t = {t_s:.3f} s")
+    if not np.isfinite(data.qvel).all():
         raise SimulationError(f"non-finite state at t = {t_s:.3f} s")

@@ -86,7 +86,10 @@ class ForceSensor:
         # MuJoCo's force sensor on the child reads minus the force the child applies to the parent; a
         # hanging payload therefore reads -weight. Removing it leaves what the branch adds.
         out[:3] += w_s
-        out[3:] += np.cross(self._com, w_s)
+        c = self._com
+        out[3] += c[1] * w_s[2] - c[2] * w_s[1]  # c x w, written out: np.cross costs ~20 us per call
+        out[4] += c[2] * w_s[0] - c[0] * w_s[2]
+        out[5] += c[0] * w_s[1] - c[1] * w_s[0]
         return out
 
     def tare(self, wrench_raw: np.ndarray, R_base_sensor: np.ndarray) -> None:

@@ -134,11 +134,11 @@ class Simulation:
         self._branch_model = None
         self._grasp_on = False
         self._grasp_eqs: tuple[int, ...] = ()
+        self._grasp_rows: tuple[int, int] | None = None  # (first efc row of the grasp, ne) cache
         self._q_seed = np.array(cfg.scene.ik_seed_q_rad)
         self._vertex_body_pos0 = np.zeros((scene.geometry.n_vertices, 3))
         for i in range(2, scene.geometry.n_vertices):
-            b = self.model.jnt_bodyid[self.model.dof_jntid[ids.vertex_dof[i, 0]]]
-            self._vertex_body_pos0[i] = self.model.body_pos[b]
+            self._vertex_body_pos0[i] = self.model.body_pos[ids.vertex_body[i]]
         self._free = np.arange(2, scene.geometry.n_vertices)
         self._started = False
 
@@ -213,6 +213,7 @@ class Simulation:
             for eq in eqs:
                 d.eq_active[eq] = 1
             self._grasp_eqs = tuple(int(e) for e in eqs)
+            self._grasp_rows = None
         else:
             for eq in ids.grasp_eq:
                 d.eq_active[eq] = 0
@@ -225,11 +226,15 @@ class Simulation:
             return 0.0
         d = self.data
         ne = d.ne
-        rows = (d.efc_type[:ne] == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & np.isin(
-            d.efc_id[:ne], self._grasp_eqs
-        )
-        f = d.efc_force[:ne][rows].reshape(-1, 3).sum(axis=0)
-        return float(np.linalg.norm(f))
+        # Equality rows come first in efc and keep their order; locate the grasp rows once per layout.
+        if self._grasp_rows is None or self._grasp_rows[1] != ne:
+            start = int(np.flatnonzero(d.efc_id[:ne] == self._grasp_eqs[0])[0])
+            self._grasp_rows = (start, ne)
+        start = self._grasp_rows[0]
+        f = d.efc_force[start : start + 3 * len(self._grasp_eqs)]
+        if len(self._grasp_eqs) == 1:
+            return math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        return float(np.linalg.norm(f.reshape(-1, 3).sum(axis=0)))
 
     def _raw_wrench(self) -> np.ndarray:
         """MuJoCo's force and torque at the sensor site (6,), sensor frame."""
