@@ -15,9 +15,10 @@ Topics (:data:`TOPIC_TYPES`):
 
 Event texts on ``/events`` (build them with the helpers, parse with :func:`parse_event`):
 ``"settled"`` (start settle done, sensor tared), ``"plan <k>"`` (plan k published on /plan, 0 = first plan),
-``"threshold"`` (force test tripped), ``"replan <k>"`` (k-th replan, 1-based), ``"slip"`` (grasp lost),
-``"goal_reached"``, ``"failure: <reason>"``, ``"outcome: <outcome>"`` (the trial's final outcome, e.g.
-``success``, ``slip``, ``timeout``, ``no_plan``, ``error``). Unknown texts are kept and parse as kind "other".
+``"threshold"`` or ``"force_limit"`` (force test tripped), ``"replan <k>"`` (k-th replan, 1-based),
+``"slip"`` (grasp lost), ``"goal_reached"``, ``"plan_end"`` (end of a plan away from the goal),
+``"failure: <reason>"``, ``"outcome: <outcome>"`` (the trial's final outcome, e.g. ``success``, ``slip``,
+``timeout``, ``no_plan``, ``error``). Unknown texts are kept and parse as kind "other".
 
 Writing is vectorized: the fixed-layout messages (wrench, poses, joint states) are encoded in numpy from a
 template (tests check the bytes against mcap-ros2-support's own CDR encoder). Chunks are small
@@ -139,6 +140,16 @@ EVENT_SETTLED = "settled"
 EVENT_THRESHOLD = "threshold"
 EVENT_SLIP = "slip"
 EVENT_GOAL_REACHED = "goal_reached"
+EVENT_FORCE_LIMIT = "force_limit"
+EVENT_PLAN_END = "plan_end"
+_SIMPLE_EVENTS = (
+    EVENT_SETTLED,
+    EVENT_THRESHOLD,
+    EVENT_FORCE_LIMIT,
+    EVENT_SLIP,
+    EVENT_GOAL_REACHED,
+    EVENT_PLAN_END,
+)
 
 
 def event_plan(k: int) -> str:
@@ -170,7 +181,8 @@ class Event:
     """A parsed event text.
 
     Attributes:
-        kind: One of settled, plan, threshold, replan, slip, goal_reached, failure, outcome, other.
+        kind: One of settled, plan, threshold, force_limit, replan, slip, goal_reached, plan_end, failure,
+            outcome, other.
         value: The argument: plan/replan index as a string, failure reason, outcome; "" when none; the
             full text for kind "other".
     """
@@ -187,7 +199,7 @@ def parse_event(text: str) -> Event:
     """Parse an event text of the convention in this module's docstring (keywords case-insensitive)."""
     stripped = text.strip()
     low = stripped.lower()
-    if low in (EVENT_SETTLED, EVENT_THRESHOLD, EVENT_SLIP, EVENT_GOAL_REACHED):
+    if low in _SIMPLE_EVENTS:
         return Event(low)
     m = _INDEXED_EVENT.match(stripped)
     if m:
