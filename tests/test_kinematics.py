@@ -1,0 +1,83 @@
+"""pinocchio kinematics against MuJoCo on the same URDF, Jacobian and IK."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from branchbench.config import ExperimentConfig
+from branchbench.errors import SolverError
+from branchbench.kinematics import Kinematics, matrix_to_quat_xyzw, quat_xyzw_to_matrix, rotation_error
+from branchbench.scene import build_scene
+
+
+@pytest.fixture(scope="module")
+def kin() -> Kinematics:
+    return Kinematics()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build_scene(ExperimentConfig())
+
+
+def test_tool0_pose_matches_mujoco(kin: Kinematics, scene) -> None:
+    m = scene.model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        d.qpos[scene.ids.arm_qpos] = q
+        mujoco.mj_kinematics(m, d)
+        pose = kin.fk(q)
+        # Same URDF, same joint conventions: only floating-point round-off separates the two.
+        assert np.abs(d.xpos[scene.ids.tool_body] - pose.p_tool_in_base).max() <= 1e-9
+        R_mj = d.xmat[scene.ids.tool_body].reshape(3, 3)
+        assert np.linalg.norm(rotation_error(R_mj, pose.R_base_tool)) <= 1e-9
+
+
+def test_jacobian_matches_finite_differences(kin: Kinematics) -> None:
+    rng = np.random.default_rng(2)
+    h = 1e-6
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        pose, J = kin.fk_and_jacobian(q)
+        J_fd = np.empty((6, 6))
+        for i in range(6):
+            dq = np.zeros(6)
+            dq[i] = h
+            p2 = kin.fk(q + dq)
+            J_fd[:3, i] = (p2.p_tool_in_base - pose.p_tool_in_base) / h
+            J_fd[3:, i] = rotation_error(pose.R_base_tool, p2.R_base_tool) / h
+        # Forward differences with h = 1e-6 rad on a ~1 m arm: truncation error ~ h * |d2p/dq2| ~ 1e-6.
+        assert np.abs(J - J_fd).max() < 1e-5
+
+
+def test_ik_round_trip(kin: Kinematics) -> None:
+    cfg = ExperimentConfig()
+    R = quat_xyzw_to_matrix(cfg.campaign.start_quat_xyzw)
+    seed = np.array(cfg.scene.ik_seed_q_rad)
+    for p in [*cfg.campaign.starts_m, cfg.campaign.goal_m]:
+        p_tool = np.array(p) - R[:, 2] * cfg.scene.grasp_offset_m
+        q = kin.ik(p_tool, R, seed)
+        pose = kin.fk(q)
+        # IK converges to 1e-9 in the stacked pose error; allow 1e-8 for the wrap to the seed's branch.
+        assert np.linalg.norm(pose.p_tool_in_base - p_tool) < 1e-8
+        assert np.linalg.norm(rotation_error(pose.R_base_tool, R)) < 1e-8
+        assert np.all(np.abs(q - seed) <= np.pi + 1e-12)
+
+
+def test_ik_out_of_reach_raises(kin: Kinematics) -> None:
+    with pytest.raises(SolverError, match="IK did not converge"):
+        kin.ik(np.array([3.0, 0.0, 0.0]), np.eye(3), np.zeros(6))
+
+
+def test_quaternion_round_trip() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        q = q if q[3] >= 0 else -q
+        # Exact algebra up to round-off of a 3x3 matrix.
+        assert np.allclose(matrix_to_quat_xyzw(quat_xyzw_to_matrix(q)), q, atol=1e-12)

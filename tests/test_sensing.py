@@ -1,0 +1,79 @@
+"""Force sensing: the threshold test, filter, tare, noise and payload compensation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from branchbench.config import SensingConfig
+from branchbench.kinematics import quat_xyzw_to_matrix
+from branchbench.sensing import ForceSensor, exceeds_threshold
+
+G = np.array([0.0, 0.0, -9.81])
+
+
+def test_per_axis_threshold_counts_negative_forces() -> None:
+    # The paper's code tested norm(F[1] > 40), a boolean blind to negative forces; intended: |F_i| > 40.
+    assert exceeds_threshold(np.array([0.0, -41.0, 0.0]), 40.0, "per_axis")
+    assert exceeds_threshold(np.array([-40.5, 0.0, 0.0]), 40.0, "per_axis")
+    assert not exceeds_threshold(np.array([39.0, -39.0, 39.0]), 40.0, "per_axis")
+
+
+def test_norm_threshold() -> None:
+    f = np.array([30.0, -30.0, 0.0])  # |F| = 42.4 N, every axis below 40 N
+    assert exceeds_threshold(f, 40.0, "norm")
+    assert not exceeds_threshold(f, 40.0, "per_axis")
+    many = np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
+    assert exceeds_threshold(many, 40.0, "norm").tolist() == [False, True]
+    with pytest.raises(ValueError, match="valid modes"):
+        exceeds_threshold(f, 40.0, "max")
+
+
+def _sensor(**kw) -> ForceSensor:
+    cfg = SensingConfig(**kw)
+    return ForceSensor(cfg, np.random.default_rng(0), 1.2, np.array([0.0, 0.0, 0.075]), G)
+
+
+def test_payload_compensation_is_zero_for_a_static_payload_at_any_orientation() -> None:
+    s = _sensor(noise_std_n=0.0, torque_noise_std_nm=0.0)
+    rng = np.random.default_rng(4)
+    com = np.array([0.0, 0.0, 0.075])
+    for _ in range(20):
+        q = rng.normal(size=4)
+        R = quat_xyzw_to_matrix(q / np.linalg.norm(q))
+        w_s = R.T @ (1.2 * G)
+        raw = np.concatenate([-w_s, -np.cross(com, w_s)])  # what MuJoCo reads for a hanging payload
+        # Exact linear algebra: round-off only.
+        assert np.abs(s.compensate(raw, R)).max() < 1e-12
+
+
+def test_tare_zeroes_and_filter_has_the_first_order_step_response() -> None:
+    s = _sensor(noise_std_n=0.0, torque_noise_std_nm=0.0, filter_cutoff_hz=5.0, rate_hz=100.0)
+    R = np.eye(3)
+    payload = np.concatenate([-(1.2 * G), -np.cross([0, 0, 0.075], 1.2 * G)])
+    s.tare(payload + np.array([5.0, 0, 0, 0, 0, 0]), R)
+    assert np.abs(s.sample(payload + np.array([5.0, 0, 0, 0, 0, 0]), R)).max() < 1e-12
+    step = payload + np.array([15.0, 0, 0, 0, 0, 0])  # +10 N step
+    tau = 1.0 / (2 * math.pi * 5.0)
+    n = round(tau * 100.0)  # samples in one time constant (rounded)
+    out = [s.sample(step, R)[0] for _ in range(n)]
+    expected = 10.0 * (1 - math.exp(-n * 0.01 / tau))
+    # Exact discretisation of the first-order lag (alpha = 1 - exp(-dt/tau)): round-off only.
+    assert out[-1] == pytest.approx(expected, abs=1e-9)
+
+
+def test_noise_statistics_and_determinism() -> None:
+    a = _sensor(noise_std_n=0.3, filter_cutoff_hz=1000.0)
+    b = _sensor(noise_std_n=0.3, filter_cutoff_hz=1000.0)
+    R = np.eye(3)
+    zero = np.concatenate([-(1.2 * G), -np.cross([0, 0, 0.075], 1.2 * G)])
+    a.tare(zero, R)
+    b.tare(zero, R)
+    xa = np.array([a.sample(zero, R) for _ in range(5000)])
+    xb = np.array([b.sample(zero, R) for _ in range(5000)])
+    assert np.array_equal(xa, xb)  # same seed, same stream
+    # 1 kHz cutoff at 100 Hz sampling: alpha ~ 1, the filter passes the noise; 5000 samples give the std to
+    # ~1% (1/sqrt(2n)); allow 5%.
+    assert np.std(xa[:, :3]) == pytest.approx(0.3, rel=0.05)
