@@ -6,7 +6,7 @@ A :class:`~branchbench.errors.BranchbenchError` becomes one line on stderr and i
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
@@ -24,6 +24,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
 )
+
+
+@app.callback()
+def _root() -> None:
+    """Force-aware branch manipulation experiments (paper: Force-Aware Branch Manipulation). Units: m, s,
+    N, Pa, rad; frames: the UR5 base frame unless an option says otherwise."""
+
 
 ConfigOpt = Annotated[Path, typer.Option("--config", "-c", help="Experiment TOML file.", show_default=True)]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (overrides the config).")]
@@ -48,29 +55,60 @@ def load(config: Path, overrides: dict[str, Any] | None = None) -> ExperimentCon
     return with_overrides(cfg, overrides or {})
 
 
+@contextmanager
+def phase_progress() -> Iterator[Callable[[str, int, int], None]]:
+    """A progress bar (on stderr) driven by ``callback(phase, done, total)``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
+    tasks: dict[str, Any] = {}
+
+    def update(phase: str, done: int, total: int) -> None:
+        if phase not in tasks:
+            tasks[phase] = bar.add_task(phase, total=total)
+        bar.update(tasks[phase], completed=done, total=total)
+
+    with bar:
+        yield update
+
+
 @app.command("safety-map")
 def safety_map_cmd(
     config: ConfigOpt = DEFAULT_CONFIG,
     samples: Annotated[
-        int | None, typer.Option(help="Random end-points in the X-Z box of +-L [count].")
+        int | None,
+        typer.Option(help="Random end-points in the X-Z box of +-L [count]. Default: config (200)."),
     ] = None,
     seed: SeedOpt = None,
-    out: Annotated[Path | None, typer.Option("--out", help="Output directory.")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output directory. Default: config (results/safety-map).")
+    ] = None,
 ) -> None:
-    """Classify random grasp end-points into safe / caution / risky zones (paper Fig. 4) and build the
-    dense lookup map. Writes safety_map.csv, safety_map.png, branch_shapes.png and dense_map.npz."""
-    from branchbench import report_safety_map, safety_map
+    """Classify random grasp end-points into safe / caution / risky zones (paper Fig. 4).
+
+    Writes safety_map.csv (x, z [m], zone, energy_over_EI [1/m], fx/fz_over_EI [1/m^2], solve_ms),
+    safety_map.png, branch_shapes.png (Fig. 2a), dense_map.npz (the lookup map over r/L, z/L, cached
+    under model.cache_dir) and safety_map.json (config, seed, versions).
+    """
+    from branchbench.report_safety_map import write_safety_map_outputs
 
     with user_errors():
         cfg = load(
             config,
             {"safety_map.samples": samples, "safety_map.seed": seed, "safety_map.out_dir": out},
         )
-        out_dir = cfg.safety_map.out_dir
-        paths = report_safety_map.write_safety_map_outputs(cfg, out_dir, progress=True)
+        with phase_progress() as progress:
+            paths = write_safety_map_outputs(cfg, cfg.safety_map.out_dir, progress)
         for p in paths:
             typer.echo(f"wrote {p}")
-        del safety_map
 
 
 def main() -> None:

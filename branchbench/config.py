@@ -40,7 +40,7 @@ class SceneConfig(_Section):
     timestep_s: float = Field(0.002, gt=0, le=0.01, description="MuJoCo physics step [s].")
     gravity_m_s2: float = Field(9.81, ge=0, description="Gravity magnitude, along -z [m/s^2].")
     joint_kp_nm_rad: tuple[float, float, float, float, float, float] = Field(
-        (6000.0, 6000.0, 4000.0, 1500.0, 1500.0, 1000.0),
+        (20000.0, 20000.0, 10000.0, 3000.0, 3000.0, 2000.0),
         description="Position actuator stiffness per UR5 joint [N m/rad] (torques clipped to the URDF effort).",
     )
     joint_dampratio: float = Field(1.0, gt=0, description="Position actuator damping ratio [-].")
@@ -117,7 +117,7 @@ class ModelConfig(_Section):
     tip_angle_rad: float | None = Field(
         None, description="Fixed tip angle theta(L) [rad]; omit for a free tip (zero moment at the grasp)."
     )
-    quadrature_points: int = Field(48, ge=8, le=400, description="Gauss-Legendre nodes for the integrals.")
+    quadrature_points: int = Field(32, ge=8, le=400, description="Gauss-Legendre nodes for the integrals.")
     curve_points: int = Field(64, ge=8, le=1000, description="Samples K along the returned curve.")
     zone_tolerance: float = Field(
         1e-3, ge=0, description="Height tolerance for 'above the tip', as a fraction of L."

@@ -303,11 +303,11 @@ class BranchModel:
         other = turn - math.copysign(2.0 * math.pi, turn)  # round the other way (looping guesses)
         s = self._sq
         bow = np.sin(2.0 * math.pi * s)  # leans out and comes back (buckled C shapes, either side)
-        profiles = [
-            turn * s,  # constant curvature
-            turn * (2 * s - s**2),  # cantilever-like: zero curvature at the tip
+        profiles = [  # ordered by how often each start alone converges over the disk
             turn * s + 0.8 * bow,
+            turn * s,  # constant curvature
             turn * s - 0.8 * bow,
+            turn * (2 * s - s**2),  # cantilever-like: zero curvature at the tip
             other * (2 * s - s**2),
         ]
         if tip_angle is not None:

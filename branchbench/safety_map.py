@@ -102,7 +102,7 @@ def _zones_of_batch(model: BranchModel, tips: np.ndarray, ok: np.ndarray, a: np.
 def build_dense_map(model: BranchModel, progress: ProgressFn | None = None, max_passes: int = 4) -> DenseMap:
     """Solve the model on the dense (r/L, z/L) grid.
 
-    Cold starts from two analytic guesses per node, then continuation passes: every node whose zone
+    Cold starts from three analytic guesses per node, then continuation passes: every node whose zone
     differs from a 4-neighbour's (or that failed next to a solved one) is re-solved from its neighbours'
     solutions, keeping the lower energy, until nothing changes. This removes the isolated misclassified
     cells that a single start leaves where the problem has several local minima.
@@ -112,7 +112,7 @@ def build_dense_map(model: BranchModel, progress: ProgressFn | None = None, max_
     z_hat = np.linspace(-1.0, 1.0, cfg.dense_z_cells)
     R, Z = np.meshgrid(r_hat, z_hat, indexing="ij")
     nr, nz, m = len(r_hat), len(z_hat), model.n_coeffs
-    inside = R**2 + Z**2 < 1.0 - 1e-9
+    inside = R**2 + Z**2 <= 1.0  # boundary nodes: only the straight branch (0, 1) solves there
     ok = np.zeros((nr, nz), bool)
     A = np.full((nr, nz, m), np.nan)
     energy = np.full((nr, nz), np.inf)
@@ -122,7 +122,7 @@ def build_dense_map(model: BranchModel, progress: ProgressFn | None = None, max_
 
     idx = np.argwhere(inside)
     tips = np.column_stack([R[inside], Z[inside]])
-    sol = model.solve_batch(tips, tip_angle, n_cold=2, fallback=False)
+    sol = model.solve_batch(tips, tip_angle, n_cold=3, fallback=False)
     ok[inside], A[inside], energy[inside], force[inside] = sol.ok, sol.a, sol.energy, sol.force
     zones = np.full((nr, nz), Zone.RISKY, dtype=np.int8)
     zones[inside] = _zones_of_batch(model, tips, sol.ok, sol.a)

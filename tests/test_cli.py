@@ -1,0 +1,77 @@
+"""The command line: help texts, bad configs become one line and exit code 2, safety-map outputs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from branchbench.cli import app
+
+runner = CliRunner()
+
+
+def test_help_lists_commands_and_units() -> None:
+    res = runner.invoke(app, ["--help"])
+    assert res.exit_code == 0 and "safety-map" in res.output
+    res = runner.invoke(app, ["safety-map", "--help"])
+    assert res.exit_code == 0
+    for opt in ("--config", "--samples", "--seed", "--out"):
+        assert opt in res.output
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["[branch\n", "[branch]\nradius_mm = 1\n", "[branch]\nradius_m = -1\n", "[safety_map]\nsamples = 'x'\n"],
+)
+def test_bad_config_is_one_line_exit_2(tmp_path: Path, text: str) -> None:
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    res = runner.invoke(app, ["safety-map", "--config", str(p), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("branchbench: error:") and str(p) in lines[0]
+    assert "Traceback" not in res.output
+
+
+def test_missing_config_exit_2(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["safety-map", "--config", str(tmp_path / "none.toml")])
+    assert res.exit_code == 2 and "config file not found" in res.output
+
+
+def test_bad_flag_value_exit_2(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["safety-map", "--samples", "0", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "safety_map.samples" in res.output
+
+
+def test_safety_map_writes_outputs(tmp_path: Path) -> None:
+    out = tmp_path / "sm"
+    cache = tmp_path / "cache"
+    cfg = tmp_path / "c.toml"
+    smoke = Path("configs/smoke.toml").read_text()
+    cfg.write_text(smoke.replace("[model]\n", f"[model]\ncache_dir = '{cache}'\n"))
+    res = runner.invoke(
+        app, ["safety-map", "--config", str(cfg), "--samples", "30", "--seed", "3", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    table = pd.read_csv(out / "safety_map.csv")
+    assert len(table) == 30
+    assert list(table.columns) == ["x", "z", "zone", "energy_over_EI", "fx_over_EI", "fz_over_EI", "solve_ms"]
+    assert set(table["zone"]) <= {"safe", "caution", "risky"}
+    for name in ("safety_map.png", "branch_shapes.png", "dense_map.npz"):
+        assert (out / name).stat().st_size > 0
+    meta = json.loads((out / "safety_map.json").read_text())
+    assert (
+        meta["seed"] == 3 and meta["config"]["safety_map"]["samples"] == 30 and "mujoco" in meta["versions"]
+    )
+    assert list(cache.glob("dense_map_*.npz"))  # the lookup map is cached for the planner
+    # Same seed, same table (solve times aside).
+    res2 = runner.invoke(
+        app, ["safety-map", "--config", str(cfg), "--samples", "30", "--seed", "3", "--out", str(out / "b")]
+    )
+    assert res2.exit_code == 0
+    again = pd.read_csv(out / "b" / "safety_map.csv")
+    pd.testing.assert_frame_equal(table.drop(columns="solve_ms"), again.drop(columns="solve_ms"))
