@@ -308,10 +308,15 @@ class Simulation:
             d.qpos[ids.vertex_qpos[i]] = verts[i] - self._vertex_body_pos0[i]
         mujoco.mj_forward(m, d)
         self._set_grasp(True)
-        n_settle = max(1, round(self.cfg.campaign.settle_s / self.dt_s))
-        mujoco.mj_step(m, d, n_settle)
-        check_warnings(d, d.time)
-        self.servo.reset(d.qpos[ids.arm_qpos])
+        # Settle with the pose servo holding the start pose, as the real arm holds its commanded pose: it
+        # takes out the joints' compliance under the branch's preload.
+        self.servo.reset(q)
+        n_ticks = max(1, round(self.cfg.campaign.settle_s / (self.dt_s * self.steps_per_control)))
+        for _ in range(n_ticks):
+            self.servo.step(d.qpos[ids.arm_qpos], p_tool[0], R[0])
+            d.ctrl[ids.arm_actuators] = self.servo.q_cmd
+            mujoco.mj_step(m, d, self.steps_per_control)
+            check_warnings(d, d.time)
         R_s = d.site_xmat[ids.sensor_site].reshape(3, 3)
         self.sensor.tare(self._raw_wrench(), R_s)
         self._started = True
@@ -501,11 +506,9 @@ class Simulation:
             )
         p_end = self.p_grasp_in_base
         reached = None if goal is None else bool(np.linalg.norm(p_end - goal) <= goal_radius_m)
-        if log is not None:
-            if status == "done" and reached is not False:
-                log.write_event(float(d.time), "goal_reached" if reached else "plan_end")
-            elif status in ("timeout", "stuck", "error"):
-                log.write_event(float(d.time), f"failure: {status}: {reason}")
+        if log is not None and status == "done":
+            # Failures are the trial's to report (it knows the outcome); physical events are logged here.
+            log.write_event(float(d.time), "goal_reached" if reached else "plan_end")
         return FollowResult(
             status=status or "error",
             reason=reason,

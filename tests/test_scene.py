@@ -52,9 +52,9 @@ def test_default_scene_steps_without_warnings(scene, cfg) -> None:
         mujoco.mj_step(m, d, 100)
         check_warnings(d, d.time)
     # The arm links are gravity compensated, the 1.2 kg gripper is not (the F/T sensor must feel it): it
-    # droops the position-controlled joints by ~ m g r / kp = 1.2 * 9.81 * 0.8 / 6000 ~ 1.6 mrad. A larger
+    # droops the position-controlled joints by ~ m g r / kp = 1.2 * 9.81 * 0.8 / 20000 ~ 0.5 mrad. A larger
     # drift would be a bug. The free rod stays upright (straight vertical rest shape) to < 1 mm.
-    assert np.abs(d.qpos[scene.ids.arm_qpos] - q).max() < 3e-3
+    assert np.abs(d.qpos[scene.ids.arm_qpos] - q).max() < 1.5e-3
     base = np.array(cfg.scene.branch_base_in_base_m)
     g = scene.geometry.grasp_vertex
     assert np.linalg.norm(d.flexvert_xpos[g] - (base + [0, 0, cfg.branch.grasp_arc_length_m])) < 1e-3

@@ -1,0 +1,133 @@
+"""The executor: a straight start-goal segment, slip, force stop, determinism, logging."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from branchbench.config import ExperimentConfig, with_overrides
+from branchbench.errors import SimulationError
+from branchbench.simulation import Simulation
+
+
+@pytest.fixture(scope="module")
+def cfg() -> ExperimentConfig:
+    return ExperimentConfig()
+
+
+@pytest.fixture(scope="module")
+def sim(cfg) -> Simulation:
+    return Simulation.build(cfg, np.random.default_rng(0))
+
+
+def _segment(a, b, spacing=0.02):
+    n = max(2, int(np.ceil(np.linalg.norm(np.subtract(b, a)) / spacing)) + 1)
+    return np.linspace(a, b, n)
+
+
+def _quats(cfg, n):
+    return np.tile(cfg.campaign.start_quat_xyzw, (n, 1))
+
+
+def test_follow_before_reset_raises(cfg) -> None:
+    s = Simulation.build(cfg, np.random.default_rng(0))
+    with pytest.raises(SimulationError, match="reset_to_start"):
+        s.follow(np.zeros((2, 3)), _quats(cfg, 2), stop_on_force=False, time_limit_s=1.0)
+
+
+def test_start_state_matches_the_model_shape(sim, cfg) -> None:
+    for p in cfg.campaign.starts_m:
+        st = sim.reset_to_start(np.array(p), np.array(cfg.campaign.start_quat_xyzw))
+        # The rod is placed on the model's minimum-energy curve; during the settle it sags under its own
+        # weight (the model is weightless) and the ball grasp lets it pivot: measured 0.7-1.2 cm; issue 3
+        # asks for 2 cm.
+        assert st.shape_error_m < 0.02
+        # The servo holds the start pose during the settle against the preload (measured residual <= 1.6 mm).
+        assert np.linalg.norm(st.p_grasp_in_base - p) < 3e-3
+        assert st.zone == "safe"
+        assert sim.grasp_on
+
+
+def test_straight_segment_reaches_goal_below_60_n(sim, cfg) -> None:
+    start, goal = np.array(cfg.campaign.starts_m[0]), np.array(cfg.campaign.goal_m)
+    sim.reset_to_start(start, np.array(cfg.campaign.start_quat_xyzw))
+    p = _segment(start, goal)
+    r = sim.follow(
+        p, _quats(cfg, len(p)), stop_on_force=False, time_limit_s=60.0, goal_m=goal, goal_radius_m=0.05
+    )
+    assert r.status == "done", r.reason
+    assert r.reached_goal
+    assert not r.slipped
+    # Calibration target (issue 3): a straight segment in the safe zone stays below the informed planner's
+    # 60 N in every axis of the tared reading.
+    assert r.peak_force_n.max() < 60.0
+    assert r.executed_path_in_base.shape == (len(r.force_t_s), 3)
+    assert np.all(np.diff(r.force_t_s) > 0)
+    # 100 Hz samples: spacing equals the sensor period to float round-off.
+    assert np.allclose(np.diff(r.force_t_s), 1 / cfg.sensing.rate_hz, atol=1e-9)
+
+
+def test_pulling_beyond_reach_slips_and_force_drops(sim, cfg) -> None:
+    start = np.array(cfg.campaign.starts_m[0])
+    base = np.array(cfg.scene.branch_base_in_base_m)
+    sim.reset_to_start(start, np.array(cfg.campaign.start_quat_xyzw))
+    end = base + (start - base) / np.linalg.norm(start - base) * 1.15 * cfg.branch.grasp_arc_length_m
+    p = _segment(start, end)
+    r = sim.follow(p, _quats(cfg, len(p)), stop_on_force=False, time_limit_s=30.0)
+    assert r.status == "slip"
+    assert r.slipped and not sim.grasp_on
+    assert r.grasp_force_true_n > cfg.branch.slip_force_n
+    # The tared peak passes 100 N too (paper Fig. 3a).
+    assert r.peak_force_norm_n > 100.0
+    # After the release the sensor carries only the (compensated) gripper: the untared reading, tared value
+    # + bias, returns to ~0. Tolerance 2 N: 0.3 N noise through the filter plus the arm's small motion.
+    untared = r.force_n[-10:] + sim.sensor.bias[:3]
+    assert np.abs(untared).max() < 2.0
+
+
+def test_force_stop(cfg) -> None:
+    c = with_overrides(cfg, {"sensing.threshold_n": 5.0})
+    s = Simulation.build(c, np.random.default_rng(0))
+    start, goal = np.array(c.campaign.starts_m[1]), np.array(c.campaign.goal_m)
+    s.reset_to_start(start, np.array(c.campaign.start_quat_xyzw))
+    p = _segment(start, goal)
+    r = s.follow(p, _quats(c, len(p)), stop_on_force=True, time_limit_s=60.0)
+    assert r.status == "force"
+    assert np.abs(r.force_n[-1]).max() > 5.0
+    assert r.time_above_threshold_s == pytest.approx(1 / c.sensing.rate_hz)  # stopped at the first sample
+    assert s.grasp_on
+    # A second follow() continues the same simulation (a replan): time goes on, no reset.
+    r2 = s.follow(p[-3:], _quats(c, 3), stop_on_force=False, time_limit_s=0.5)
+    assert r2.t_start_s == pytest.approx(r.t_end_s)
+    assert r2.status == "timeout"
+
+
+def test_same_seed_same_trace(cfg) -> None:
+    start, goal = np.array(cfg.campaign.starts_m[2]), np.array(cfg.campaign.goal_m)
+    p = _segment(start, goal)
+    traces = []
+    for _ in range(2):
+        s = Simulation.build(cfg, np.random.default_rng(42))
+        s.reset_to_start(start, np.array(cfg.campaign.start_quat_xyzw))
+        traces.append(s.follow(p, _quats(cfg, len(p)), stop_on_force=False, time_limit_s=2.0))
+    assert np.array_equal(traces[0].force_n, traces[1].force_n)
+    assert np.array_equal(traces[0].executed_path_in_base, traces[1].executed_path_in_base)
+
+
+def test_log_and_video_frames(sim, cfg, tmp_path) -> None:
+    from branchbench.log import TrialLog, read_log
+
+    start, goal = np.array(cfg.campaign.starts_m[3]), np.array(cfg.campaign.goal_m)
+    sim.reset_to_start(start, np.array(cfg.campaign.start_quat_xyzw))
+    p = _segment(start, goal)
+    with TrialLog(tmp_path / "t.mcap") as log:
+        r = sim.follow(
+            p, _quats(cfg, len(p)), stop_on_force=False, time_limit_s=1.0, log=log, record_qpos_hz=10
+        )
+    rec = read_log(tmp_path / "t.mcap")
+    assert len(rec.wrench) == len(r.force_t_s)
+    assert np.allclose(rec.wrench[["fx", "fy", "fz"]].to_numpy(), r.force_n)
+    assert len(rec.grasp_pose) == len(r.force_t_s) and len(rec.joint_states) == len(r.force_t_s)
+    assert (
+        r.qpos_frames.shape == (len(r.qpos_t_s), sim.model.nq) and len(r.qpos_t_s) == 11
+    )  # both ends of 1 s
