@@ -236,14 +236,14 @@ class SafetyMap:
         nr, nz = dense.zones.shape
         self._nr1, self._nz1 = nr - 1, nz - 1
         self._zones_list = dense.zones.tolist()  # Python lists: the scalar path avoids numpy overhead
+        self._force_list = dense.force_hat.tolist()
         self._bx, self._by, self._bz = (float(v) for v in self.base_in_base_m)
 
     def planar(self, points_in_base: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(r, z, e_r): horizontal distance and height above the base [m], and the unit radial direction."""
         d = np.asarray(points_in_base, dtype=float).reshape(-1, 3) - self.base_in_base_m
         r = np.hypot(d[:, 0], d[:, 1])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            e_r = np.where(r[:, None] > 1e-12, d[:, :2] / r[:, None], 0.0)
+        e_r = d[:, :2] / np.maximum(r, 1e-12)[:, None]  # ~0 on the axis, where the force is vertical
         return r, d[:, 2], e_r
 
     def zone_of(self, points_in_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -257,12 +257,15 @@ class SafetyMap:
             tip_force_over_EI_in_base: (n, 3) force the gripper applies on the branch / EI [1/m^2],
             bilinearly interpolated; NaN where the map has no solution.
         """
-        r, z, e_r = self.planar(points_in_base)
+        pts = np.asarray(points_in_base, dtype=float).reshape(-1, 3)
+        if len(pts) == 1:
+            return self._zone_of_one(pts[0])
+        r, z, e_r = self.planar(pts)
         L = self.length_m
         rh, zh = r / L, z / L
         i, j = self.dense.nearest_index(rh, zh)
-        zones = self.dense.zones[i, j].copy()
-        zones[rh**2 + zh**2 > 1.0] = Zone.RISKY
+        zones = self.dense.zones[i, j]
+        zones[rh * rh + zh * zh > 1.0] = Zone.RISKY  # fancy indexing made a copy
         f = self._bilinear_force(rh, zh) / L**2  # (n, 2): radial, vertical
         force = np.column_stack([f[:, 0:1] * e_r, f[:, 1]])
         return zones, force
@@ -280,6 +283,28 @@ class SafetyMap:
             + F[i0, j0 + 1] * (1 - tr) * tz
             + F[i0 + 1, j0 + 1] * tr * tz
         )
+
+    def _zone_of_one(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`zone_of` for one point with Python scalars (numpy's per-call overhead dominates)."""
+        code = self.zone_code(p)
+        dx, dy = float(p[0]) - self._bx, float(p[1]) - self._by
+        r = math.sqrt(dx * dx + dy * dy)
+        L = self.length_m
+        fr = min(max(r / L, 0.0), 1.0) * self._nr1
+        fz = min(max(((float(p[2]) - self._bz) / L + 1.0) * 0.5, 0.0), 1.0) * self._nz1
+        i0, j0 = min(int(fr), self._nr1 - 1), min(int(fz), self._nz1 - 1)
+        tr, tz = fr - i0, fz - j0
+        F = self._force_list
+        f = [
+            F[i0][j0][k] * (1 - tr) * (1 - tz)
+            + F[i0 + 1][j0][k] * tr * (1 - tz)
+            + F[i0][j0 + 1][k] * (1 - tr) * tz
+            + F[i0 + 1][j0 + 1][k] * tr * tz
+            for k in (0, 1)
+        ]
+        er = (dx / r, dy / r) if r > 1e-12 else (0.0, 0.0)
+        force = np.array([[f[0] * er[0] / L**2, f[0] * er[1] / L**2, f[1] / L**2]])
+        return np.array([code], dtype=np.int8), force
 
     def zone_code(self, p_in_base: np.ndarray) -> int:
         """Zone code of one grasp point [m, base frame]: the planner's hot path (a few microseconds)."""

@@ -128,3 +128,13 @@ def test_paper_starts_goal_and_segments_are_safe(model_cfg: ModelConfig) -> None
         seg = np.linspace(start, goal, 60)
         zones, _ = smap.zone_of(seg)
         assert np.all(zones == Zone.SAFE), f"start {start}: zones {np.bincount(zones, minlength=3)}"
+
+
+def test_single_point_path_equals_batch_path(dense) -> None:  # noqa: ANN001
+    smap = SafetyMap(dense, np.array([0.3, 0.2, -0.3]), 0.9)
+    pts = np.array([0.3, 0.2, -0.3]) + np.random.default_rng(3).uniform(-0.9, 0.9, size=(300, 3))
+    zones, force = smap.zone_of(pts)
+    for p, z, f in zip(pts, zones, force, strict=True):
+        z1, f1 = smap.zone_of(p)
+        assert z1[0] == z
+        assert np.allclose(f1[0], f, equal_nan=True, atol=1e-12)
