@@ -131,3 +131,47 @@ def test_log_and_video_frames(sim, cfg, tmp_path) -> None:
     assert (
         r.qpos_frames.shape == (len(r.qpos_t_s), sim.model.nq) and len(r.qpos_t_s) == 11
     )  # both ends of 1 s
+
+
+def test_execute_command(cfg, tmp_path) -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from branchbench.cli import app
+    from branchbench.log import read_log
+    from branchbench.plan_file import PlanFile, save_plan
+
+    start = np.array(cfg.campaign.starts_m[2])
+    p = _segment(start, start + np.array([-0.04, -0.03, 0.0]))  # 5 cm: a short, fast run
+    save_plan(tmp_path / "plan.json", PlanFile("base_link", "straight", p, _quats(cfg, len(p))))
+    out = tmp_path / "out"
+    runner = CliRunner()
+    res = runner.invoke(
+        app,
+        [
+            "execute",
+            "--plan",
+            str(tmp_path / "plan.json"),
+            "--start",
+            "3",
+            "--out",
+            str(out),
+            "--seed",
+            "1",
+            "--video",
+            str(out / "run.gif"),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "done" and not summary["slip"]
+    assert summary["outcome"] == "missed_goal"  # the plan ends far from the goal
+    rec = read_log(out / "trial.mcap")
+    assert len(rec.paths) == 1 and len(rec.wrench) > 0
+    assert rec.events.text.iloc[-1] == "outcome: missed_goal"
+    assert (out / "run.gif").stat().st_size > 0
+    bad = runner.invoke(
+        app, ["execute", "--plan", str(tmp_path / "plan.json"), "--start", "9", "--out", str(out)]
+    )
+    assert bad.exit_code == 2 and "valid starts are 1..5" in bad.output

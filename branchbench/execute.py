@@ -1,0 +1,158 @@
+"""Open-loop execution of one plan file (the ``branchbench execute`` command's core).
+
+Runs a plan in the simulation with no replanning, writes ``trial.mcap`` (through :mod:`branchbench.log`) and
+``summary.json``, and optionally a video (through :mod:`branchbench.video`). This is orchestration with I/O;
+the physics and control live in :mod:`branchbench.simulation`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from branchbench.config import ExperimentConfig
+from branchbench.errors import ConfigError, InputFileError
+from branchbench.plan_file import PlanFile
+
+VIDEO_FPS = 25.0  # frames per simulated second stored for --video
+
+
+@dataclass(frozen=True)
+class ExecuteOutputs:
+    """What :func:`execute_plan` wrote."""
+
+    summary: dict[str, Any]
+    mcap_path: Path
+    summary_path: Path
+    video_path: Path | None
+
+
+def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def execute_plan(
+    cfg: ExperimentConfig,
+    plan: PlanFile,
+    out_dir: Path,
+    *,
+    start_index: int | None = None,
+    seed: int | None = None,
+    video_path: Path | None = None,
+    plan_path: Path | None = None,
+) -> ExecuteOutputs:
+    """Follow ``plan`` open loop from a settled start; stop at its end, on slip or at the time limit.
+
+    Args:
+        cfg: The experiment.
+        plan: Grasp-point waypoints and gripper orientations (base frame).
+        out_dir: Directory for trial.mcap and summary.json (created).
+        start_index: 1-based index into ``campaign.starts_m`` for the start; None: the plan's first waypoint.
+        seed: Sensor-noise seed; None: ``campaign.seed``.
+        video_path: Also render the run to this .gif / .mp4.
+        plan_path: Where the plan came from (recorded in the summary).
+
+    Raises:
+        ConfigError: ``start_index`` out of range.
+        InputFileError: ``out_dir`` cannot be created.
+        SolverError, SimulationError: the start cannot be reached or MuJoCo fails at the start.
+    """
+    from branchbench import log as mlog
+    from branchbench.simulation import Simulation
+
+    starts = cfg.campaign.starts_m
+    if start_index is not None and not 1 <= start_index <= len(starts):
+        raise ConfigError(f"--start {start_index}: valid starts are 1..{len(starts)} (campaign.starts_m)")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputFileError(f"{out_dir}: cannot create output directory: {err}") from None
+    seed = cfg.campaign.seed if seed is None else seed
+    goal = np.array(cfg.campaign.goal_m)
+    radius = cfg.planner.goal_radius_m
+    start = np.array(starts[start_index - 1]) if start_index else plan.p_grasp_in_base[0]
+    wall0 = time.perf_counter()
+    sim = Simulation.build(cfg, np.random.default_rng(seed))
+    st = sim.reset_to_start(start, plan.quat_xyzw[0])
+    mcap_path = out_dir / "trial.mcap"
+    fps = VIDEO_FPS if video_path else None
+    with mlog.TrialLog(mcap_path) as log:
+        log.write_metadata("config", {"digest": cfg.digest(), "seed": str(seed)})
+        log.write_event(st.t_s, mlog.EVENT_SETTLED)
+        log.write_path(mlog.PLAN_TOPIC, st.t_s, plan.p_grasp_in_base, plan.quat_xyzw, "base_link")
+        log.write_event(st.t_s, mlog.event_plan(0))
+        res = sim.follow(
+            plan.p_grasp_in_base,
+            plan.quat_xyzw,
+            stop_on_force=False,
+            time_limit_s=cfg.campaign.time_limit_s,
+            log=log,
+            record_qpos_hz=fps,
+        )
+        offset = float(np.linalg.norm(res.p_grasp_in_base - goal))
+        reached = offset <= radius and not res.slipped
+        if res.slipped:
+            outcome = "slip"
+        elif res.status == "done":
+            outcome = "success" if reached else "missed_goal"
+        else:
+            outcome = res.status
+        if outcome not in ("success",):
+            log.write_event(res.t_end_s, mlog.event_failure(f"{outcome}: {res.reason}"))
+        log.write_event(res.t_end_s, mlog.event_outcome(outcome))
+    path = res.executed_path_in_base
+    summary: dict[str, Any] = {
+        "outcome": outcome,
+        "status": res.status,
+        "reason": res.reason,
+        "reached": reached,
+        "goal_m": goal.tolist(),
+        "goal_radius_m": radius,
+        "goal_offset_m": offset,
+        "start_m": np.asarray(start).tolist(),
+        "start_index": start_index,
+        "start_shape_error_m": st.shape_error_m,
+        "peak_force_n": res.peak_force_n.tolist(),
+        "peak_force_norm_n": res.peak_force_norm_n,
+        "peak_grasp_force_true_n": res.grasp_force_true_n,
+        "time_above_threshold_s": res.time_above_threshold_s,
+        "threshold_n": cfg.sensing.threshold_n,
+        "slip": res.slipped,
+        "path_length_m": float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0,
+        "sim_time_s": res.t_end_s - res.t_start_s,
+        "follow_wall_time_s": res.wall_time_s,
+        "wall_time_s": time.perf_counter() - wall0,
+        "real_time_factor": (res.t_end_s - res.t_start_s) / max(res.wall_time_s, 1e-9),
+        "steps": res.steps,
+        "waypoints": plan.n_waypoints,
+        "waypoint_reached": res.waypoints_reached,
+        "plan": str(plan_path) if plan_path else None,
+        "plan_variant": plan.variant,
+        "seed": seed,
+        "config_digest": cfg.digest(),
+        "machine": platform.node(),
+    }
+    summary_path = out_dir / "summary.json"
+    _write_json_atomic(summary_path, summary)
+    written_video = None
+    if video_path is not None:
+        from branchbench.video import render_video
+
+        written_video = render_video(
+            sim.model,
+            np.asarray(res.qpos_frames),
+            video_path,
+            fps=VIDEO_FPS,
+            t_s=np.asarray(res.qpos_t_s),
+            markers_m=goal[None, :],
+        )
+    return ExecuteOutputs(summary, mcap_path, summary_path, written_video)
