@@ -175,3 +175,25 @@ def test_execute_command(cfg, tmp_path) -> None:
         app, ["execute", "--plan", str(tmp_path / "plan.json"), "--start", "9", "--out", str(out)]
     )
     assert bad.exit_code == 2 and "valid starts are 1..5" in bad.output
+
+
+def test_clamped_grasp_with_a_gripper_rotation(cfg) -> None:
+    from branchbench.kinematics import matrix_to_quat_xyzw, quat_xyzw_to_matrix
+
+    c = with_overrides(cfg, {"branch.grasp": "clamped"})
+    s = Simulation.build(c, np.random.default_rng(0))
+    start, goal = np.array(c.campaign.starts_m[0]), np.array(c.campaign.goal_m)
+    st = s.reset_to_start(start, np.array(c.campaign.start_quat_xyzw))
+    # Holding the rod's tangent too, the settled rod is as close to the model curve as with a ball grasp.
+    assert st.shape_error_m < 0.02
+    p = _segment(start, start + 0.3 * (goal - start))
+    R0 = quat_xyzw_to_matrix(c.campaign.start_quat_xyzw)
+    a = np.linspace(0.0, -0.3, len(p))  # 0.3 rad about the base z axis along the way
+    Rz = np.stack([[np.cos(a), -np.sin(a), 0 * a], [np.sin(a), np.cos(a), 0 * a], [0 * a, 0 * a, 1 + 0 * a]])
+    q = np.array([matrix_to_quat_xyzw(Rz[:, :, k] @ R0) for k in range(len(p))])
+    r = s.follow(p, q, stop_on_force=False, time_limit_s=30.0)
+    assert r.status == "done", r.reason
+    R_end = quat_xyzw_to_matrix(r.quat_xyzw)
+    # Orientation tolerance of the last waypoint (servo.orientation_tolerance_rad = 0.05 rad).
+    angle = np.arccos(np.clip((np.trace(R_end.T @ Rz[:, :, -1] @ R0) - 1) / 2, -1, 1))
+    assert angle <= c.servo.orientation_tolerance_rad
