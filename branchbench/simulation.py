@@ -30,6 +30,7 @@ from branchbench.servo import PoseServo, WaypointFollower
 
 if TYPE_CHECKING:
     from branchbench.log import TrialLog
+    from branchbench.model import BranchModel
 
 FollowStatus = Literal["done", "force", "slip", "timeout", "stuck", "error"]
 SENSOR_FRAME = "tool0"  # the FT300 sits on the flange: sensor frame = tool0
@@ -131,7 +132,7 @@ class Simulation:
             payload_com_in_sensor_m=np.array([0.0, 0.0, cfg.scene.grasp_offset_m / 2]),
             gravity_in_base_m_s2=np.array(self.model.opt.gravity),
         )
-        self._branch_model = None
+        self._branch_model: BranchModel | None = None
         self._grasp_on = False
         self._grasp_eqs: tuple[int, ...] = ()
         self._grasp_rows: tuple[int, int] | None = None  # (first efc row of the grasp, ne) cache
@@ -382,6 +383,7 @@ class Simulation:
         self.servo.reset(self.servo.q_cmd if self._grasp_on else d.qpos[ids.arm_qpos])
         follower = WaypointFollower(self.servo, cfg.servo, p_tool, R_tool, float(d.time))
         goal = None if goal_m is None or goal_radius_m is None else np.asarray(goal_m, dtype=float)
+        radius = float(goal_radius_m) if goal_radius_m is not None else 0.0
 
         t0 = float(d.time)
         spc, sps = self.steps_per_control, self.steps_per_sample
@@ -465,7 +467,7 @@ class Simulation:
                     if log is not None:
                         log.write_event(float(d.time), "force_limit")
                     break
-                elif goal is not None and np.linalg.norm(rec.p_grasp[i] - goal) <= goal_radius_m:
+                elif goal is not None and np.linalg.norm(rec.p_grasp[i] - goal) <= radius:
                     status, reason = "done", "grasp point in the goal region"
                     break
                 next_sample += sps
@@ -505,7 +507,7 @@ class Simulation:
                 t, list(self.scene.joint_names), rec.q[:n_rec], rec.qd[:n_rec], rec.effort[:n_rec]
             )
         p_end = self.p_grasp_in_base
-        reached = None if goal is None else bool(np.linalg.norm(p_end - goal) <= goal_radius_m)
+        reached = None if goal is None else bool(np.linalg.norm(p_end - goal) <= radius)
         if log is not None and status == "done":
             # Failures are the trial's to report (it knows the outcome); physical events are logged here.
             log.write_event(float(d.time), "goal_reached" if reached else "plan_end")
