@@ -152,5 +152,38 @@ def execute_cmd(
                 typer.echo(f"wrote {p}")
 
 
+@app.command("report")
+def report_cmd(
+    run_dir: Annotated[
+        Path, typer.Argument(help="Run directory: trials.csv, run.json, mcap/*.mcap (or MCAP bags only).")
+    ] = Path("results/paper"),
+    out: Annotated[Path | None, typer.Option("--out", help="Report directory [default: DIR/report].")] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config", "-c", help="Config for goal, force bound and slip force when DIR has no run.json."
+        ),
+    ] = None,
+    variant: Annotated[
+        str, typer.Option("--variant", help="Variant label for bags that name none (e.g. force-aware).")
+    ] = "unknown",
+) -> None:
+    """Write Table I (table.md/.csv/.tex, beside the paper's values), forces.png, peak_force.png,
+    replanned_paths.png, paths.png and summary.md (the paper's claims checked against the run).
+
+    Works on a run-trials directory or on a directory of ROS 2 MCAP bags from a real robot (see README).
+    """
+    from branchbench.report import build_report
+
+    with user_errors():
+        cfg = load(config) if config is not None else None
+        result = build_report(run_dir, out, config=cfg, default_variant=variant)
+        typer.echo(f"report of {result.n_trials} trials (from {result.source}) in {result.out_dir}")
+        for note in result.notes:
+            typer.echo(f"note: {note}")
+        for p in result.paths:
+            typer.echo(f"wrote {p}")
+
+
 def main() -> None:
     app()
