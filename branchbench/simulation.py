@@ -71,6 +71,7 @@ class FollowResult:
     executed_path_in_base: np.ndarray  # (m, 3) grasp point at each sensor sample [m]
     force_t_s: np.ndarray  # (m,) sample times [s]
     force_n: np.ndarray  # (m, 3) tared filtered force, sensor frame [N]
+    force_in_base_n: np.ndarray  # (m, 3) the same force in base-frame axes [N]
     torque_nm: np.ndarray  # (m, 3) tared filtered torque, sensor frame [N m]
     steps: int  # physics steps
     waypoints_reached: int  # index of the waypoint being servoed at the end
@@ -94,6 +95,7 @@ class _Recorder:
         self.n = 0
         self.t = np.empty(n)
         self.wrench = np.empty((n, 6))
+        self.R_sensor = np.empty((n, 3, 3))
         self.p_grasp = np.empty((n, 3))
         self.p_tool = np.empty((n, 3))
         self.q_tool = np.empty((n, 4))
@@ -102,7 +104,7 @@ class _Recorder:
         self.effort = np.empty((n, 6))
 
     def grow(self) -> None:
-        for name in ("t", "wrench", "p_grasp", "p_tool", "q_tool", "q", "qd", "effort"):
+        for name in ("t", "wrench", "R_sensor", "p_grasp", "p_tool", "q_tool", "q", "qd", "effort"):
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.empty_like(a)]))
 
@@ -435,6 +437,7 @@ class Simulation:
                 )
                 rec.t[i] = d.time
                 rec.wrench[i] = w
+                rec.R_sensor[i] = R_s
                 rec.p_grasp[i] = d.site_xpos[grasp_s]
                 rec.p_tool[i] = d.xpos[tool_b]
                 rec.q_tool[i] = d.xquat[tool_b]
@@ -524,6 +527,7 @@ class Simulation:
             executed_path_in_base=rec.p_grasp[:n_rec].copy(),
             force_t_s=rec.t[:n_rec].copy(),
             force_n=force,
+            force_in_base_n=np.einsum("nij,nj->ni", rec.R_sensor[:n_rec], force),
             torque_nm=torque,
             steps=k,
             waypoints_reached=follower.index,

@@ -62,6 +62,10 @@ def test_straight_segment_reaches_goal_below_60_n(sim, cfg) -> None:
     # 60 N in every axis of the tared reading.
     assert r.peak_force_n.max() < 60.0
     assert r.executed_path_in_base.shape == (len(r.force_t_s), 3)
+    # Base-frame force is a rotation of the sensor-frame force: equal norms to round-off.
+    assert np.allclose(
+        np.linalg.norm(r.force_in_base_n, axis=1), np.linalg.norm(r.force_n, axis=1), atol=1e-9
+    )
     assert np.all(np.diff(r.force_t_s) > 0)
     # 100 Hz samples: spacing equals the sensor period to float round-off.
     assert np.allclose(np.diff(r.force_t_s), 1 / cfg.sensing.rate_hz, atol=1e-9)
@@ -197,3 +201,12 @@ def test_clamped_grasp_with_a_gripper_rotation(cfg) -> None:
     # Orientation tolerance of the last waypoint (servo.orientation_tolerance_rad = 0.05 rad).
     angle = np.arccos(np.clip((np.trace(R_end.T @ Rz[:, :, -1] @ R0) - 1) / 2, -1, 1))
     assert angle <= c.servo.orientation_tolerance_rad
+
+
+def test_recorder_grows() -> None:
+    from branchbench.simulation import _Recorder
+
+    rec = _Recorder(2)
+    rec.t[:2] = [1.0, 2.0]
+    rec.grow()
+    assert len(rec.t) == 4 and rec.R_sensor.shape == (4, 3, 3) and rec.t[:2].tolist() == [1.0, 2.0]
