@@ -18,7 +18,7 @@ Event texts on ``/events`` (build them with the helpers, parse with :func:`parse
 ``"threshold"`` or ``"force_limit"`` (force test tripped), ``"replan <k>"`` (k-th replan, 1-based),
 ``"slip"`` (grasp lost), ``"goal_reached"``, ``"plan_end"`` (end of a plan away from the goal),
 ``"failure: <reason>"``, ``"outcome: <outcome>"`` (the trial's final outcome, e.g. ``success``, ``slip``,
-``timeout``, ``no_plan``, ``error``). Unknown texts are kept and parse as kind "other".
+``timeout``, ``missed``, ``stuck``, ``no-plan``, ``replan-limit``, ``error``). Unknown texts are kept and parse as kind "other".
 
 Writing is vectorized: the fixed-layout messages (wrench, poses, joint states) are encoded in numpy from a
 template (tests check the bytes against mcap-ros2-support's own CDR encoder). Chunks are small
@@ -168,7 +168,7 @@ def event_failure(reason: str) -> str:
 
 
 def event_outcome(outcome: str) -> str:
-    """Event text for the trial's final outcome (success, slip, timeout, no_plan, error, ...)."""
+    """Event text for the trial's final outcome (success, slip, timeout, no-plan, error, ...)."""
     return f"outcome: {_one_line(outcome)}"
 
 

@@ -30,13 +30,16 @@ OUTCOME_COLOURS = {
     "success": "tab:green",
     "slip": "tab:red",
     "timeout": "tab:orange",
-    "no_plan": "tab:gray",
+    "missed": "tab:brown",
+    "stuck": "tab:olive",
+    "replan-limit": "tab:pink",
+    "no-plan": "tab:gray",
     "error": "black",
 }
 OTHER_OUTCOME_COLOUR = "tab:purple"
 VARIANT_STYLES = {"baseline": ":", "informed": "--", "force-aware": "-"}
 VARIANT_COLOURS = {"baseline": "tab:red", "informed": "tab:orange", "force-aware": "tab:blue"}
-AXIS_COLOURS = {"fx": "tab:red", "fy": "tab:green", "fz": "tab:blue"}
+AXIS_COLOURS = {"fx": "tab:red", "fy": "tab:purple", "fz": "tab:blue"}
 MAX_PATH_POINTS = 400
 """Executed paths are drawn with at most this many points (plots of 40 000-sample paths look the same)."""
 DPI = 120
@@ -165,7 +168,7 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     outcomes = sorted(trials["outcome"].astype(str).unique())
     handles += [Line2D([], [], marker="o", ls="", color=_outcome_colour(o), label=o) for o in outcomes]
     handles += ax.get_legend_handles_labels()[0]
-    ax.legend(handles=handles, fontsize=7, ncols=2, loc="upper left")
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("Peak force per trial (box edges: variant; point fill: outcome)", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     fig.savefig(path, dpi=DPI)

@@ -268,7 +268,7 @@ def test_event_builders_round_trip() -> None:
     assert log.parse_event(log.event_failure("multi\nline  reason")) == log.Event(
         "failure", "multi line reason"
     )
-    assert log.parse_event(log.event_outcome("no_plan")) == log.Event("outcome", "no_plan")
+    assert log.parse_event(log.event_outcome("no-plan")) == log.Event("outcome", "no-plan")
     assert log.parse_event(log.event_replan(3)) == log.Event("replan", "3")
 
 
