@@ -185,5 +185,104 @@ def report_cmd(
             typer.echo(f"wrote {p}")
 
 
+def _int_list(text: str | None, name: str) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        return [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise BranchbenchError(f"{name}: expected comma-separated integers, got {text!r}") from None
+
+
+@app.command("run-trials")
+def run_trials_cmd(
+    config: ConfigOpt = DEFAULT_CONFIG,
+    variants: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated planner variants: baseline,informed,force-aware. Default: config."
+        ),
+    ] = None,
+    starts: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated 1-based start indices (campaign.starts_m). Default: all."),
+    ] = None,
+    trials: Annotated[int | None, typer.Option(min=1, help="Trials per start. Default: config (10).")] = None,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Worker processes. Default: the number of cores.")
+    ] = None,
+    executor: Annotated[
+        str, typer.Option(help="'local' (process pool) or 'dask' (dask.distributed; optional extra).")
+    ] = "local",
+    address: Annotated[
+        str | None,
+        typer.Option(help="Dask scheduler address, e.g. tcp://HOST:8786. Default: a LocalCluster."),
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Campaign seed (overrides campaign.seed).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Campaign directory. Default: config (results/paper).")
+    ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume/--fresh",
+            help="--resume (default) runs only the trials missing from DIR/trials.csv; --fresh deletes the "
+            "directory's trials, MCAPs and run.json first.",
+        ),
+    ] = True,
+) -> None:
+    """Run every (variant, start, trial) of the campaign: trials.csv, run.json and one MCAP per trial.
+
+    Resumable: re-running the same command after Ctrl-C or a kill finishes only the missing trials. A
+    directory holding a run of another config is refused (use --fresh or another --out).
+    """
+    from branchbench.campaign import run_campaign, trial_specs
+
+    with user_errors():
+        if executor not in ("local", "dask"):
+            raise BranchbenchError(f"--executor: {executor!r} is not one of: local, dask")
+        cfg = load(config, {"campaign.seed": seed, "campaign.out_dir": out})
+        specs = trial_specs(
+            cfg,
+            variants=[v.strip() for v in variants.split(",")] if variants else None,
+            starts=_int_list(starts, "--starts"),
+            trials=trials,
+        )
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(
+            TextColumn("trials"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[succ]}"),
+            console=Console(stderr=True),
+        )
+        with bar:
+            task = bar.add_task("trials", total=len(specs), succ="")
+
+            def progress(done: int, total: int, succ: dict[str, int], done_v: dict[str, int]) -> None:
+                text = "  ".join(f"{v}: {succ.get(v, 0)}/{n} ok" for v, n in sorted(done_v.items()))
+                bar.update(task, completed=done, total=total, succ=text)
+
+            summary = run_campaign(
+                cfg,
+                cfg.campaign.out_dir,
+                specs,
+                workers=workers,
+                executor=executor,
+                address=address,
+                fresh=not resume,
+                progress=progress,
+            )
+        counts = ", ".join(f"{k} {v}" for k, v in summary.outcomes.items() if v)
+        typer.echo(
+            f"{summary.total} trials ({summary.skipped} already done, {summary.ran} run) in "
+            f"{summary.wall_time_s:.1f} s: {counts}"
+        )
+        typer.echo(f"wrote {summary.out_dir / 'trials.csv'} and {summary.out_dir / 'mcap'}/")
+
+
 def main() -> None:
     app()

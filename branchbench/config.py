@@ -165,6 +165,10 @@ class PlannerConfig(_Section):
         gt=0,
         description="Wall-time budget of one search [s]; omit for iterations only (deterministic).",
     )
+    replan_refine_iterations: int | None = Field(
+        None, ge=0, description="refine_iterations for force-aware replans (omit: refine_iterations). The "
+        "penalty acts through choose-parent and rewiring, so refining lets it move the new path further away.",
+    )
     exit_grid_m: float = Field(
         0.02,
         gt=0,
@@ -219,6 +223,12 @@ class SensingConfig(_Section):
     )
     filter_cutoff_hz: float = Field(20.0, gt=0, description="First-order low-pass cutoff [Hz].")
     rate_hz: float = Field(100.0, gt=0, description="Sensor sample rate [Hz] (FT300: 100 Hz).")
+    rearm_margin_n: float = Field(
+        5.0,
+        ge=0,
+        description="After a replan the force stop re-arms once the force is back under the bound; until "
+        "then it trips if the force exceeds the level of the last stop by this much [N].",
+    )
 
 
 class CampaignConfig(_Section):

@@ -351,6 +351,7 @@ class Simulation:
         goal_m: np.ndarray | None = None,
         goal_radius_m: float | None = None,
         record_qpos_hz: float | None = None,
+        force_stop_from_n: float | None = None,
     ) -> FollowResult:
         """Servo through grasp-point waypoints from the current state (no reset).
 
@@ -371,6 +372,9 @@ class Simulation:
             goal_m: Goal of the grasp point (3,) [m]; with ``goal_radius_m`` ends the call on arrival.
             goal_radius_m: Goal region radius [m].
             record_qpos_hz: When given, store qpos snapshots at this rate for video rendering.
+            force_stop_from_n: After a replan the path starts where the force was high. When given, the
+                force stop is disarmed until the force test has been false once, and meanwhile trips only
+                if a force component (or the norm, per ``threshold_mode``) exceeds this level [N].
         """
         if not self._started:
             raise SimulationError("follow() called before reset_to_start()")
@@ -407,6 +411,8 @@ class Simulation:
         next_frame = 0
         slip_until = -1
         slipped = False
+        armed = force_stop_from_n is None
+        disarmed_bound = float(force_stop_from_n) if force_stop_from_n is not None else np.inf
         f_adr, t_adr = ids.force_adr, ids.torque_adr
         tool_b, grasp_s, sens_s = ids.tool_body, ids.grasp_site, ids.sensor_site
         arm_q, arm_d, act = ids.arm_qpos, ids.arm_dof, ids.arm_actuators
@@ -447,6 +453,7 @@ class Simulation:
                 rec.n += 1
                 f = w[:3]
                 hit = bool(exceeds_threshold(f, thr, mode))
+                armed = armed or not hit
                 above += hit
                 fg = self.grasp_force_true_n()
                 peak_grasp = max(peak_grasp, fg)
@@ -465,7 +472,15 @@ class Simulation:
                     self.servo.reset(d.qpos[arm_q])
                     if log is not None:
                         log.write_event(float(d.time), "slip")
-                elif stop_on_force and hit:
+                elif stop_on_force and hit and not armed and exceeds_threshold(f, disarmed_bound, mode):
+                    status, reason = (
+                        "force",
+                        f"force {np.round(f, 1).tolist()} N beyond {disarmed_bound:.1f} N before re-arming",
+                    )
+                    if log is not None:
+                        log.write_event(float(d.time), "force_limit")
+                    break
+                elif stop_on_force and hit and armed:
                     status, reason = "force", f"force {np.round(f, 1).tolist()} N beyond {thr} N ({mode})"
                     if log is not None:
                         log.write_event(float(d.time), "force_limit")
