@@ -18,7 +18,8 @@ Event texts on ``/events`` (build them with the helpers, parse with :func:`parse
 ``"threshold"`` or ``"force_limit"`` (force test tripped), ``"replan <k>"`` (k-th replan, 1-based),
 ``"slip"`` (grasp lost), ``"goal_reached"``, ``"plan_end"`` (end of a plan away from the goal),
 ``"failure: <reason>"``, ``"outcome: <outcome>"`` (the trial's final outcome, e.g. ``success``, ``slip``,
-``timeout``, ``missed``, ``stuck``, ``no-plan``, ``replan-limit``, ``error``). Unknown texts are kept and parse as kind "other".
+``timeout``, ``missed``, ``stuck``, ``no-plan``, ``replan-limit``, ``error``). Unknown texts are kept and
+parse as kind "other".
 
 Writing is vectorized: the fixed-layout messages (wrench, poses, joint states) are encoded in numpy from a
 template (tests check the bytes against mcap-ros2-support's own CDR encoder). Chunks are small
