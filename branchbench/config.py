@@ -41,7 +41,7 @@ class SceneConfig(_Section):
     gravity_m_s2: float = Field(9.81, ge=0, description="Gravity magnitude, along -z [m/s^2].")
     joint_kp_nm_rad: tuple[float, float, float, float, float, float] = Field(
         (20000.0, 20000.0, 10000.0, 3000.0, 3000.0, 2000.0),
-        description="Position actuator stiffness per UR5 joint [N m/rad] (torques clipped to the URDF effort).",
+        description="Position actuator stiffness per UR5 joint [N m/rad] (torque clipped to URDF effort).",
     )
     joint_dampratio: float = Field(1.0, gt=0, description="Position actuator damping ratio [-].")
     joint_armature_kg_m2: float = Field(
@@ -54,8 +54,8 @@ class SceneConfig(_Section):
     constraint_timeconst_s: float = Field(
         1e-4,
         gt=0,
-        description="solref time constant of the rod's edge equality and of the grasp connects [s]; the default "
-        "0.02 lets the light rod stretch ~15% under load.",
+        description="solref time constant of the rod's edge equality and of the grasp connects [s]; the "
+        "default 0.02 lets the light rod stretch ~15% under load.",
     )
     ik_seed_q_rad: tuple[float, float, float, float, float, float] = Field(
         (0.0, -1.2, 1.6, -0.4, 1.5708, 0.0),
@@ -76,8 +76,8 @@ class BranchConfig(_Section):
     youngs_modulus_pa: float = Field(
         4.5e9,
         gt=0,
-        description="Young's modulus E [Pa]. Calibrated (README): straight start-goal segments peak at 28-44 N "
-        "per axis, pulling beyond reach slips.",
+        description="Young's modulus E [Pa]. Calibrated (README): straight start-goal segments peak at "
+        "23-52 N per axis, pulling beyond reach slips.",
     )
     poisson_ratio: float = Field(0.3, gt=-1, lt=0.5, description="Poisson ratio (sets the twist stiffness).")
     density_kg_m3: float = Field(700.0, gt=0, description="Wood density [kg/m^3].")
