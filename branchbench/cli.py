@@ -14,7 +14,7 @@ from typing import Annotated, Any
 import typer
 
 from branchbench.config import DEFAULT_CONFIG, ExperimentConfig, load_config, with_overrides
-from branchbench.errors import BranchbenchError
+from branchbench.errors import BranchbenchError, ConfigError
 
 app = typer.Typer(
     name="branchbench",
@@ -191,7 +191,7 @@ def _int_list(text: str | None, name: str) -> list[int] | None:
     try:
         return [int(t) for t in text.split(",") if t.strip()]
     except ValueError:
-        raise BranchbenchError(f"{name}: expected comma-separated integers, got {text!r}") from None
+        raise ConfigError(f"{name}: expected comma-separated integers, got {text!r}") from None
 
 
 @app.command("run-trials")
@@ -240,7 +240,7 @@ def run_trials_cmd(
 
     with user_errors():
         if executor not in ("local", "dask"):
-            raise BranchbenchError(f"--executor: {executor!r} is not one of: local, dask")
+            raise ConfigError(f"--executor: {executor!r} is not one of: local, dask")
         cfg = load(config, {"campaign.seed": seed, "campaign.out_dir": out})
         specs = trial_specs(
             cfg,

@@ -4,7 +4,8 @@ One TOML file describes a whole experiment. Every section is a frozen pydantic m
 ``extra="forbid"``, so a misspelt key is an error rather than a silently ignored value. Units are in
 each field's description (and in the field name where it carries one: ``_m``, ``_s``, ``_n``, ``_pa``).
 
-Load with :func:`load_config`; apply command-line flags with :func:`with_overrides`, which re-validates.
+A file may start with ``extends = "other.toml"`` (relative to itself): its tables are merged over the
+other file's, key by key. Load with :func:`load_config`; apply command-line flags with :func:`with_overrides`, which re-validates.
 """
 
 from __future__ import annotations
@@ -326,15 +327,36 @@ def load_config(path: str | Path = DEFAULT_CONFIG) -> ExperimentConfig:
         ConfigError: missing file, TOML syntax error, unknown key, wrong type or out-of-range value.
     """
     path = Path(path)
+    return config_from_dict(_read_toml(path, chain=()), source=str(path))
+
+
+def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    """TOML of ``path`` merged over the file its top-level ``extends`` names (relative to it)."""
     if not path.is_file():
-        raise ConfigError(f"{path}: config file not found")
+        where = f" (extended by {chain[-1]})" if chain else ""
+        raise ConfigError(f"{path}: config file not found{where}")
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: TOML syntax error: {err}") from None
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: cannot read: {err}") from None
-    return config_from_dict(data, source=str(path))
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError(f"{path}: extends: expected a file name")
+    parent_path = (path.parent / parent).resolve()
+    if parent_path in chain or parent_path == path.resolve():
+        raise ConfigError(f"{path}: extends: circular reference to {parent}")
+    return _deep_merge(_read_toml(parent_path, (*chain, path.resolve())), data)
+
+
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def with_overrides(cfg: ExperimentConfig, overrides: dict[str, Any]) -> ExperimentConfig:

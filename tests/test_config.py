@@ -83,3 +83,26 @@ def test_digest_is_stable_and_sensitive() -> None:
     a, b = ExperimentConfig(), ExperimentConfig()
     assert a.digest() == b.digest()
     assert a.digest() != with_overrides(a, {"campaign.seed": 1}).digest()
+
+
+def test_extends_merges_over_the_parent(tmp_path: Path) -> None:
+    (tmp_path / "base.toml").write_text("[branch]\nradius_m = 0.004\nsegments = 12\n")
+    child = _write(tmp_path, 'extends = "base.toml"\n[branch]\nsegments = 8\n')
+    cfg = load_config(child)
+    assert cfg.branch.radius_m == 0.004 and cfg.branch.segments == 8
+
+
+def test_extends_errors(tmp_path: Path) -> None:
+    p = _write(tmp_path, 'extends = "nope.toml"\n')
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(p)
+    loop = tmp_path / "loop.toml"
+    loop.write_text('extends = "loop.toml"\n')
+    with pytest.raises(ConfigError, match="circular"):
+        load_config(loop)
+
+
+def test_smoke_extends_paper() -> None:
+    paper, smoke = load_config(PAPER), load_config("configs/smoke.toml")
+    assert smoke.branch.youngs_modulus_pa == paper.branch.youngs_modulus_pa
+    assert smoke.campaign.goal_m == paper.campaign.goal_m
