@@ -88,6 +88,15 @@ class FollowResult:
                 v.setflags(write=False)
 
 
+def _distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Distance of each point (n, 3) to the polyline (K, 3), segments included [m]."""
+    a, b = polyline[:-1], polyline[1:]  # (K-1, 3)
+    ab = b - a
+    t = np.einsum("nkj,kj->nk", points[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(axis=1), 1e-18)
+    foot = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]  # (n, K-1, 3)
+    return np.linalg.norm(points[:, None, :] - foot, axis=2).min(axis=1)
+
+
 class _Recorder:
     """Preallocated per-sample buffers (no per-row Python lists)."""
 
@@ -325,7 +334,7 @@ class Simulation:
         self._started = True
         rod = d.flexvert_xpos.copy()
         g = self.scene.geometry.grasp_vertex
-        dists = np.linalg.norm(rod[: g + 1, None, :] - model_pts[None, :, :], axis=2).min(axis=1)
+        dists = _distance_to_polyline(rod[: g + 1], model_pts)
         p_t, q_t = self.tool_pose
         return StartState(
             t_s=float(d.time),

@@ -38,9 +38,9 @@ def test_follow_before_reset_raises(cfg) -> None:
 def test_start_state_matches_the_model_shape(sim, cfg) -> None:
     for p in cfg.campaign.starts_m:
         st = sim.reset_to_start(np.array(p), np.array(cfg.campaign.start_quat_xyzw))
-        # The rod is placed on the model's minimum-energy curve; during the settle it sags under its own
-        # weight (the model is weightless) and the ball grasp lets it pivot: measured 0.7-1.2 cm; issue 3
-        # asks for 2 cm.
+        # The rod is placed on the model's minimum-energy curve and settles off it by 1-9 mm (measured): the
+        # 20-edge discretisation dominates (40 edges: <= 4.6 mm), plus the grasp point's <= 1.6 mm servo
+        # residual; the rod's own weight is negligible (same with gravity off). Issue 3 asks for 2 cm.
         assert st.shape_error_m < 0.02
         # The servo holds the start pose during the settle against the preload (measured residual <= 1.6 mm).
         assert np.linalg.norm(st.p_grasp_in_base - p) < 3e-3
