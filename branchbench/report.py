@@ -66,6 +66,9 @@ SLIP_COLLAPSE_FRACTION = 0.1
 """Inferred slip (bags without events): the force had reached the slip force and the last second of the
 trace is below this fraction of its peak (the paper's Fig. 3a: the force drops to zero)."""
 
+POST_SLIP_SETTLE_S = 0.2
+"""The force after a slip is measured from this long after the slip event on (the rod springs free) [s]."""
+
 _LOG_NAME = re.compile(r"^(?P<variant>.+)-s(?P<start>\d+)-t(?P<trial>\d+)$")
 
 
@@ -299,6 +302,28 @@ def trials_from_logs(files: Sequence[Path], ctx: RunContext, default_variant: st
     return df.sort_values(["variant", "start", "trial"], kind="stable").reset_index(drop=True)
 
 
+def post_slip_force_n(rec: log.TrialRecord) -> float:
+    """Median |F| of the wrench from :data:`POST_SLIP_SETTLE_S` after the first slip event on [N] (NaN when
+    the log has no slip event or no samples after it). The paper's Fig. 3a shows it dropping to zero."""
+    t_slip = [t for t, e in rec.parsed_events() if e.kind == "slip"]
+    if not t_slip or rec.wrench.empty:
+        return math.nan
+    after = rec.wrench[rec.wrench["t_s"] >= t_slip[0] + POST_SLIP_SETTLE_S]
+    if after.empty:
+        return math.nan
+    return float(np.median(np.linalg.norm(after[["fx", "fy", "fz"]].to_numpy(dtype=float), axis=1)))
+
+
+def _add_post_slip_force(trials: pd.DataFrame) -> pd.DataFrame:
+    values = []
+    for slip, path in zip(trials["slip"].astype(bool), trials["log_path"], strict=True):
+        if slip and path:
+            values.append(post_slip_force_n(log.read_log(path, topics=[log.WRENCH_TOPIC, log.EVENTS_TOPIC])))
+        else:
+            values.append(math.nan)
+    return trials.assign(post_slip_force_n=values)
+
+
 # --- the report -----------------------------------------------------------------------------------
 
 
@@ -387,6 +412,7 @@ def build_report(
         notes.append("compute_time_s is not in the logs and stays empty.")
     if trials.empty:
         raise InputFileError(f"{run_dir}: no trials to report")
+    trials = _add_post_slip_force(trials)
     if ctx.source != "run.json":
         notes.append(f"No run.json: goal, threshold and slip force come from the {ctx.source} config.")
 

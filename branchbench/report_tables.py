@@ -361,6 +361,14 @@ def _c_baseline(claim, tv, pk, n, what, thr, slip_n) -> ClaimCheck:
         f"{slips}/{n} baseline trials slipped; {over}/{n} reached {slip_n:.0f} N; median {what} "
         f"{pk.median():.1f} N, max {pk.max():.1f} N."
     )
+    if "post_slip_force_n" in tv.columns:
+        after = pd.to_numeric(tv["post_slip_force_n"], errors="coerce").dropna()
+        if len(after):
+            measured += (
+                f" After the slip the force reading settles at median |F| {after.median():.1f} N "
+                f"(max {after.max():.1f} N, {len(after)} logged slips)"
+                "; the paper's trace drops to zero."
+            )
     verdict = "agrees" if slips >= n / 2 else ("partly" if slips > 0 else "disagrees")
     return ClaimCheck(
         claim.key, claim.text, claim.source, verdict, measured, "agrees: >= half slip; partly: some"

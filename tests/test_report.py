@@ -230,6 +230,7 @@ def test_summary_checks_claims(report, run_dir: Path) -> None:
     # The synthetic run was built so: all baseline slip, informed peaks at 50 N, force-aware peaks at
     # 41.5 N (within bound + 10 %), 4/6 successes (78 % inside Wilson [30, 90] %), 2 replans (not 16-25).
     assert "## baseline_slip: agrees" in text
+    assert "settles at median |F| 0.0 N" in text  # the synthetic baseline trace is exactly 0 after the slip
     assert "## informed_below_60: agrees" in text
     assert "## force_aware_within_40: agrees" in text and "overshot by median 1.5 N" in text
     assert "## success_rate: agrees" in text
