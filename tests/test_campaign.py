@@ -1,0 +1,177 @@
+"""Campaigns: smoke run through the report, resume after SIGKILL, worker-count independence, Dask,
+and outcome accounting with purpose-built configs."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from branchbench.campaign import TRIALS_CSV, run_campaign, trial_specs
+from branchbench.cli import app
+from branchbench.config import ExperimentConfig, load_config, with_overrides
+from branchbench.errors import ConfigError
+
+SMOKE = Path("configs/smoke.toml")
+#: Columns that measure the machine, not the experiment.
+TIMING = ["compute_time_s", "planning_time_s"]
+
+
+def smoke_cfg(tmp: Path, **overrides: object) -> ExperimentConfig:
+    cfg = load_config(SMOKE)
+    return with_overrides(cfg, {"model.cache_dir": str(tmp / "cache"), **overrides})
+
+
+def table(run_dir: Path) -> pd.DataFrame:
+    return pd.read_csv(run_dir / TRIALS_CSV, keep_default_na=False).drop(columns=TIMING)
+
+
+@pytest.fixture(scope="module")
+def tmp_module(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("campaign")
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_module: Path) -> Path:
+    """The smoke campaign (3 variants x 2 starts x 2 trials), one worker, run once for the module."""
+    cfg = smoke_cfg(tmp_module)
+    out = tmp_module / "one"
+    summary = run_campaign(cfg, out, trial_specs(cfg), workers=1)
+    assert summary.total == summary.ran == 12
+    return out
+
+
+def test_smoke_campaign_rows_and_files(smoke_run: Path) -> None:
+    df = table(smoke_run)
+    assert len(df) == 12
+    assert list(df.groupby("variant").size().sort_index()) == [4, 4, 4]
+    assert set(df["outcome"]) <= {
+        "success",
+        "slip",
+        "timeout",
+        "no-plan",
+        "stuck",
+        "missed",
+        "replan-limit",
+        "error",
+    }
+    assert (df["euclidean_distance_m"] > 0.5).all()  # both smoke starts are > 0.5 m from the goal (Table I)
+    assert df.loc[df.success.astype(str) == "True", "goal_offset_m"].le(0.05).all()
+    mcaps = sorted(p.name for p in (smoke_run / "mcap").glob("*.mcap"))
+    assert len(mcaps) == 12 and "force-aware-s2-t2.mcap" in mcaps
+    assert not list((smoke_run / "mcap").glob("*.part"))
+    assert (smoke_run / "run.json").is_file()
+
+
+def test_report_on_smoke_campaign(smoke_run: Path) -> None:
+    res = CliRunner().invoke(app, ["report", str(smoke_run)])
+    assert res.exit_code == 0, res.output
+    for name in ("table.md", "table.csv", "table.tex", "summary.md", "forces.png"):
+        assert (smoke_run / "report" / name).is_file()
+
+
+def test_two_workers_give_the_same_table(smoke_run: Path, tmp_module: Path) -> None:
+    cfg = smoke_cfg(tmp_module)
+    out = tmp_module / "two"
+    run_campaign(cfg, out, trial_specs(cfg), workers=2)
+    pd.testing.assert_frame_equal(table(out), table(smoke_run))
+
+
+def test_rerun_skips_finished_trials(smoke_run: Path, tmp_module: Path) -> None:
+    cfg = smoke_cfg(tmp_module)
+    summary = run_campaign(cfg, smoke_run, trial_specs(cfg), workers=1)
+    assert summary.ran == 0 and summary.skipped == 12
+
+
+def test_other_config_is_refused(smoke_run: Path, tmp_module: Path) -> None:
+    cfg = smoke_cfg(tmp_module, **{"campaign.seed": 99})
+    with pytest.raises(ConfigError, match="different config"):
+        run_campaign(cfg, smoke_run, trial_specs(cfg), workers=1)
+
+
+def test_resume_after_sigkill_matches_uninterrupted(smoke_run: Path, tmp_module: Path) -> None:
+    out = tmp_module / "killed"
+    cfg_file = tmp_module / "smoke_cached.toml"
+    cfg_file.write_text(f'extends = "{SMOKE.resolve()}"\n[model]\ncache_dir = "{tmp_module / "cache"}"\n')
+    cmd = [sys.executable, "-m", "branchbench", "run-trials", "--config", str(cfg_file), "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if (out / TRIALS_CSV).is_file() and len(pd.read_csv(out / TRIALS_CSV)) >= 3:
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_before = len(pd.read_csv(out / TRIALS_CSV))
+    assert 3 <= n_before < 12
+    done = subprocess.run([*cmd, "--workers", "2"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"{n_before} already done" in done.stdout
+    pd.testing.assert_frame_equal(table(out), table(smoke_run))
+
+
+def test_dask_local_cluster(smoke_run: Path, tmp_module: Path) -> None:
+    pytest.importorskip("distributed")
+    cfg = smoke_cfg(tmp_module)
+    specs = trial_specs(cfg, variants=["force-aware"], starts=[1])
+    out = tmp_module / "dask"
+    summary = run_campaign(cfg, out, specs, workers=2, executor="dask")
+    assert summary.ran == 2
+    ref = table(smoke_run)
+    ref = ref[(ref.variant == "force-aware") & (ref.start == 1)].reset_index(drop=True)
+    pd.testing.assert_frame_equal(table(out), ref)
+
+
+@pytest.mark.parametrize(
+    "overrides, variant, expected",
+    [
+        ({}, "informed", "success"),
+        ({"branch.slip_force_n": 3.0}, "baseline", "slip"),
+        ({"campaign.time_limit_s": 1.5}, "informed", "timeout"),
+        (
+            {"campaign.goal_m": (1.6, 0.2, 0.3), "planner.workspace_max_m": (1.8, 0.5, 0.9)},
+            "informed",
+            "no-plan",
+        ),
+        (
+            {"campaign.starts_m": [(0.33, 0.2, 1.5)], "planner.workspace_max_m": (1.0, 0.5, 1.6)},
+            "baseline",
+            "error",
+        ),
+    ],
+)
+def test_outcome_accounting(tmp_module: Path, overrides: dict, variant: str, expected: str) -> None:
+    """Each outcome is produced by a config built for it: a slip force far below the load, a time limit
+    shorter than the path, a goal beyond the branch's reach, a start the branch cannot reach."""
+    cfg = smoke_cfg(tmp_module, **overrides)
+    out = tmp_module / f"outcome-{expected}"
+    run_campaign(cfg, out, trial_specs(cfg, variants=[variant], starts=[1], trials=1), workers=1)
+    row = pd.read_csv(out / TRIALS_CSV, keep_default_na=False).iloc[0]
+    assert row["outcome"] == expected, row["reason"]
+    assert (str(row["success"]) == "True") == (expected == "success")
+
+
+def test_cli_run_trials_and_bad_flags(tmp_module: Path) -> None:
+    runner = CliRunner()
+    cfg_file = tmp_module / "cli.toml"
+    cfg_file.write_text(f'extends = "{SMOKE.resolve()}"\n[model]\ncache_dir = "{tmp_module / "cache"}"\n')
+    out = tmp_module / "cli"
+    base = ["run-trials", "--config", str(cfg_file), "--out", str(out)]
+    res = runner.invoke(
+        app, [*base, "--variants", "informed", "--starts", "2", "--trials", "1", "--workers", "1"]
+    )
+    assert res.exit_code == 0, res.output
+    assert len(pd.read_csv(out / TRIALS_CSV)) == 1
+    for bad in (["--variants", "magic"], ["--starts", "9"], ["--starts", "a,b"], ["--executor", "slurm"]):
+        res = runner.invoke(app, [*base, *bad])
+        assert res.exit_code == 2, (bad, res.output)
+        assert "branchbench: error:" in res.output
