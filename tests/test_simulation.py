@@ -100,10 +100,14 @@ def test_force_stop(cfg) -> None:
     assert np.abs(r.force_n[-1]).max() > 5.0
     assert r.time_above_threshold_s == pytest.approx(1 / c.sensing.rate_hz)  # stopped at the first sample
     assert s.grasp_on
-    # A second follow() continues the same simulation (a replan): time goes on, no reset.
-    r2 = s.follow(p[-3:], _quats(c, 3), stop_on_force=False, time_limit_s=0.5)
+    # A second follow() continues the same simulation (a replan): time goes on, no reset. Starting above
+    # the threshold, a disarmed force stop (force_stop_from_n) does not trip at once; backing off along the
+    # path lowers the force.
+    back = np.linspace(r.p_grasp_in_base, start, 3)
+    level = float(np.abs(r.force_n[-1]).max()) + 5.0
+    r2 = s.follow(back, _quats(c, 3), stop_on_force=True, time_limit_s=0.5, force_stop_from_n=level)
     assert r2.t_start_s == pytest.approx(r.t_end_s)
-    assert r2.status == "timeout"
+    assert r2.status in ("timeout", "done"), r2.reason
 
 
 def test_same_seed_same_trace(cfg) -> None:
