@@ -39,7 +39,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self
+from typing import IO, Any, Self, cast
 
 import numpy as np
 import pandas as pd
@@ -432,7 +432,8 @@ class TrialLog:
             self._file: _DirectFile | None = _DirectFile(self.path)
         except OSError as err:
             raise InputFileError(f"{self.path}: cannot write log: {err}") from None
-        self._mcap = McapWriter(self._file, chunk_size=chunk_size, compression=kinds[compression])
+        stream = cast("IO[bytes]", self._file)  # duck-typed: write / tell / flush
+        self._mcap = McapWriter(stream, chunk_size=chunk_size, compression=kinds[compression])
         self._mcap.start(profile=Profile.ROS2, library="branchbench (mcap python writer)")
         self._schema_encoding = SchemaEncoding.ROS2
         self._message_encoding = MessageEncoding.CDR
@@ -874,11 +875,11 @@ def _decode_stamped(ch: _Channel, n_f64: int, names: Sequence[str], skipped: lis
     groups, slow = _fast_decode(ch.datas, lambda m: _layout_stamped(m, n_f64))
     for idx, t_s, blocks, strings in groups:
         t[idx], vals[idx], frames[idx], ok[idx] = t_s, blocks[0], strings["frame_id"], True
-    if slow:
-        dec = _generic_decoder(ch)
+    dec = _generic_decoder(ch) if slow else None
+    if dec is not None:
         for i in slow:
             try:
-                msg = dec(ch.datas[i]) if dec else None
+                msg = dec(ch.datas[i])
                 h = msg.header
                 if n_f64 == 6:
                     w = msg.wrench

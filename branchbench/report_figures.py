@@ -162,7 +162,7 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     ax.set_xticks(range(len(starts)), [f"start {s}" for s in starts])
     what = "peak |F|" if ctx.threshold_mode == "norm" else "peak max-axis |F_i|"
     ax.set_ylabel(f"{what} per trial [N]")
-    handles = [
+    handles: list[Any] = [
         Line2D([], [], color=VARIANT_COLOURS.get(v, "tab:purple"), lw=6, alpha=0.5, label=v) for v in variants
     ]
     outcomes = sorted(trials["outcome"].astype(str).unique())

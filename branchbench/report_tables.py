@@ -59,7 +59,7 @@ def _mean_sd(x: pd.Series) -> tuple[float, float]:
     return (float(x.mean()), float(x.std(ddof=1)) if len(x) > 1 else 0.0)
 
 
-def table_i(trials: pd.DataFrame, goal_m: Sequence[float]) -> pd.DataFrame:
+def table_i(trials: pd.DataFrame, goal_m: np.ndarray | Sequence[float]) -> pd.DataFrame:
     """Table I per variant and start, plus a total row per variant, with the paper's values beside.
 
     Args:
