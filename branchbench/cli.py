@@ -284,5 +284,113 @@ def run_trials_cmd(
         typer.echo(f"wrote {summary.out_dir / 'trials.csv'} and {summary.out_dir / 'mcap'}/")
 
 
+def _plan_point(
+    text: str, what: str, choices: list[tuple[float, float, float]] | None
+) -> tuple[list[float], int | None]:
+    """``i`` (1-based into ``choices``) or ``x,y,z`` [m] -> (point, index or None)."""
+    from branchbench.errors import ConfigError
+
+    parts = [t.strip() for t in text.split(",")]
+    try:
+        if len(parts) == 1 and choices is not None:
+            i = int(parts[0])
+            if not 1 <= i <= len(choices):
+                raise ConfigError(f"--{what}: index {i} out of range 1..{len(choices)} (campaign.starts_m)")
+            return list(choices[i - 1]), i
+        if len(parts) == 3:
+            return [float(t) for t in parts], None
+    except ValueError:
+        pass
+    hint = f"an index 1..{len(choices)} or " if choices is not None else ""
+    raise ConfigError(f"--{what}: expected {hint}x,y,z in metres, got {text!r}")
+
+
+@app.command("plan")
+def plan_cmd(
+    config: ConfigOpt = DEFAULT_CONFIG,
+    start: Annotated[
+        str, typer.Option("--start", help="Start: 1-based index into campaign.starts_m, or x,y,z [m].")
+    ] = "1",
+    goal: Annotated[
+        str | None, typer.Option("--goal", help="Goal x,y,z [m] (default campaign.goal_m).")
+    ] = None,
+    variant: Annotated[
+        str | None, typer.Option("--variant", help="baseline | informed | force-aware (default: config).")
+    ] = None,
+    seed: SeedOpt = None,
+    out: Annotated[Path, typer.Option("--out", help="Waypoint JSON to write.")] = Path(
+        "results/plan/plan.json"
+    ),
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Figure to write (default: OUT with suffix .png).")
+    ] = None,
+) -> None:
+    """Plan the grasp point from a start to the goal region with constrained RRT* (paper Alg. 1) and write
+    the waypoint file and a Fig. 5a-like figure (path, gripper frames, tree, goal region, reach sphere).
+
+    The seed defaults to campaign.seed. No path within the budget: exit code 4, no file written.
+    """
+    import numpy as np
+
+    from branchbench.plan_figure import plan_figure
+    from branchbench.plan_file import PlanFile, save_plan
+    from branchbench.planner import Planner
+
+    with user_errors():
+        cfg = load(config, {"planner.variant": variant})
+        c = cfg.campaign
+        p_start, start_index = _plan_point(start, "start", list(c.starts_m))
+        p_goal = _plan_point(goal, "goal", None)[0] if goal is not None else list(c.goal_m)
+        seed_used = c.seed if seed is None else seed
+        smap = None
+        if cfg.planner.variant != "baseline":
+            from branchbench.safety_map import load_or_build_safety_map
+
+            smap = load_or_build_safety_map(
+                cfg.model, cfg.branch.grasp_arc_length_m, np.array(cfg.scene.branch_base_in_base_m)
+            )
+        planner = Planner.from_config(cfg, smap, goal_in_base=p_goal)
+        result = planner.plan(p_start, c.start_quat_xyzw, np.random.default_rng(seed_used))
+        pc = cfg.planner
+        meta = {
+            **result.meta(),
+            "seed": seed_used,
+            "start_index": start_index,
+            "branch_base": list(cfg.scene.branch_base_in_base_m),
+            "grasp_arc_length": cfg.branch.grasp_arc_length_m,
+            "refine_iterations": pc.refine_iterations,
+            "refine_time_s": pc.refine_time_s,
+            "max_iterations": pc.max_iterations,
+            "config_digest": cfg.digest(),
+        }
+        out.parent.mkdir(parents=True, exist_ok=True)
+        pf = PlanFile(
+            frame="base_link",
+            variant=result.variant,
+            p_grasp_in_base=result.p_grasp_in_base,
+            quat_xyzw=result.quat_xyzw,
+            meta=meta,
+        )
+        save_plan(out, pf)
+        fig_path = plot if plot is not None else out.with_suffix(".png")
+        fig_path.parent.mkdir(parents=True, exist_ok=True)
+        zone_aware = result.variant != "baseline"
+        plan_figure(
+            result,
+            fig_path,
+            branch_base_in_base_m=cfg.scene.branch_base_in_base_m if zone_aware else None,
+            grasp_arc_length_m=cfg.branch.grasp_arc_length_m if zone_aware else None,
+            workspace_min_m=pc.workspace_min_m,
+            workspace_max_m=pc.workspace_max_m,
+        )
+        typer.echo(
+            f"{result.variant}: {len(result.p_grasp_in_base)} waypoints, path {result.length_m:.3f} m, "
+            f"goal offset {result.goal_offset_m:.3f} m, {result.iterations} iterations, "
+            f"{result.nodes} nodes, {1e3 * result.wall_time_s:.1f} ms"
+        )
+        typer.echo(f"wrote {out}")
+        typer.echo(f"wrote {fig_path}")
+
+
 def main() -> None:
     app()

@@ -126,3 +126,30 @@ def slerp_along_path(points: np.ndarray, q_start_xyzw: np.ndarray, q_goal_xyzw: 
         (n, 4) unit quaternions; consecutive waypoints differ by an angle proportional to their distance.
     """
     return np.atleast_2d(slerp(q_start_xyzw, q_goal_xyzw, arc_length_fractions(points)))
+
+
+def quat_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
+    """Rotation matrices of unit quaternions x, y, z, w (normalised here).
+
+    Args:
+        q_xyzw: (4,) or (n, 4).
+
+    Returns:
+        (3, 3) or (n, 3, 3); columns are the rotated frame's x, y, z axes.
+    """
+    q = np.asarray(q_xyzw, dtype=float)
+    single = q.ndim == 1
+    q = np.atleast_2d(q)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q.T
+    m = np.empty((q.shape[0], 3, 3))
+    m[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    m[:, 0, 1] = 2 * (x * y - z * w)
+    m[:, 0, 2] = 2 * (x * z + y * w)
+    m[:, 1, 0] = 2 * (x * y + z * w)
+    m[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    m[:, 1, 2] = 2 * (y * z - x * w)
+    m[:, 2, 0] = 2 * (x * z - y * w)
+    m[:, 2, 1] = 2 * (y * z + x * w)
+    m[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return m[0] if single else m
