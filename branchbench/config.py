@@ -25,6 +25,9 @@ Quat = Annotated[tuple[float, float, float, float], Field(description="unit quat
 
 DEFAULT_CONFIG = Path("configs/paper.toml")
 
+VariantName = Literal["baseline", "informed", "force-aware"]
+VARIANTS: tuple[VariantName, ...] = ("baseline", "informed", "force-aware")
+
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -207,6 +210,12 @@ class ServoConfig(_Section):
     )
     position_tolerance_m: float = Field(0.01, gt=0, description="Waypoint reached: position error [m].")
     orientation_tolerance_rad: float = Field(0.05, gt=0, description="Waypoint reached: angle error [rad].")
+    final_position_tolerance_m: float = Field(
+        0.002, gt=0, description="Last waypoint reached: position error [m] (converged, not passed)."
+    )
+    final_orientation_tolerance_rad: float = Field(
+        0.01, gt=0, description="Last waypoint reached: angle error [rad]."
+    )
     waypoint_timeout_s: float = Field(10.0, gt=0, description="Give up on one waypoint after this [s].")
     stuck_time_s: float = Field(2.0, gt=0, description="No progress for this long means stuck [s].")
 
@@ -254,8 +263,8 @@ class CampaignConfig(_Section):
         (0.0, 0.70710678, 0.0, 0.70710678), description="Gripper (tool0) orientation at the goal."
     )
     trials_per_start: int = Field(10, ge=1, description="Trials per start.")
-    variants: list[Literal["baseline", "informed", "force-aware"]] = Field(
-        default_factory=lambda: ["baseline", "informed", "force-aware"], min_length=1
+    variants: list[VariantName] = Field(
+        default_factory=lambda: list(VARIANTS), min_length=1, description="Planner variants to run."
     )
     time_limit_s: float = Field(400.0, gt=0, description="Trial time limit, simulated [s].")
     settle_s: float = Field(0.3, ge=0, description="Settle time at the start before taring [s].")

@@ -120,9 +120,12 @@ class WaypointFollower:
         while True:
             out = self.servo.step(q_rad, self.p[self.index], self.R[self.index])
             self.last = out
-            reached = (
-                out.position_error_m <= cfg.position_tolerance_m
-                and out.angle_error_rad <= cfg.orientation_tolerance_rad
+            # Intermediate waypoints are passed within the blending tolerance; the last one is converged to.
+            last = self.index == len(self.p) - 1
+            reached = out.position_error_m <= (
+                cfg.final_position_tolerance_m if last else cfg.position_tolerance_m
+            ) and out.angle_error_rad <= (
+                cfg.final_orientation_tolerance_rad if last else cfg.orientation_tolerance_rad
             )
             if not reached:
                 break
