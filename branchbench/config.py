@@ -170,7 +170,9 @@ class PlannerConfig(_Section):
         description="Wall-time budget of one search [s]; omit for iterations only (deterministic).",
     )
     replan_refine_iterations: int | None = Field(
-        None, ge=0, description="refine_iterations for force-aware replans (omit: refine_iterations). The "
+        None,
+        ge=0,
+        description="refine_iterations for force-aware replans (omit: refine_iterations). The "
         "penalty acts through choose-parent and rewiring, so refining lets it move the new path further away.",
     )
     exit_grid_m: float = Field(

@@ -31,7 +31,7 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -202,6 +202,7 @@ class BranchModel:
             g.append(math.pi / 2 + ca.mtimes(ca.DM(self._B_one), a) - p[2])
         gv = ca.vertcat(*g)
         nlp = {"x": a, "p": p, "f": f, "g": gv}
+        opts: dict[str, Any]
         if plugin == "sqpmethod":
             opts = {
                 "qpsol": "qrqp",

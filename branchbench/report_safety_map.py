@@ -96,7 +96,8 @@ def plot_safety_map(sampled: SampledMap, dense: DenseMap, path: Path) -> None:
     )
     for code, name in enumerate(ZONE_NAMES):
         sel = sampled.zones == code
-        ax.scatter(*sampled.points_m[sel].T, s=16, c=ZONE_COLOURS[name], label=f"{name} ({sel.sum()})")
+        x, z = sampled.points_m[sel].T
+        ax.scatter(x, z, s=16, c=ZONE_COLOURS[name], label=f"{name} ({sel.sum()})")
     t = np.linspace(0, 2 * np.pi, 300)
     ax.plot(L * np.cos(t), L * np.sin(t), "k--", lw=0.8, label="reach |p| = L")
     ax.plot([0], [0], "ks", ms=7, label="clamped base")

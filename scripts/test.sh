@@ -10,4 +10,5 @@ fi
 .venv/bin/python -m pip install -q -e '.[test,bench]'
 .venv/bin/ruff check branchbench tests scripts
 .venv/bin/ruff format --check branchbench tests scripts
+.venv/bin/mypy branchbench
 .venv/bin/python -m pytest -q "$@"
