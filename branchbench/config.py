@@ -78,10 +78,10 @@ class BranchConfig(_Section):
     )
     radius_m: float = Field(0.006, gt=0, description="Cross-section radius [m].")
     youngs_modulus_pa: float = Field(
-        4.5e9,
+        3.5e9,
         gt=0,
         description="Young's modulus E [Pa]. Calibrated (README): straight start-goal segments peak at "
-        "23-52 N per axis, pulling beyond reach slips.",
+        "19-42 N per axis (32-56 N norm), pulling beyond reach slips.",
     )
     poisson_ratio: float = Field(0.3, gt=-1, lt=0.5, description="Poisson ratio (sets the twist stiffness).")
     density_kg_m3: float = Field(700.0, gt=0, description="Wood density [kg/m^3].")
