@@ -43,6 +43,11 @@ MARKER_RGBA = (0.1, 0.8, 0.2, 0.8)
 
 LINK_RGBA = (0.55, 0.6, 0.7, 1.0)
 
+CAMERA_AZIMUTH_DEG = 135.0
+CAMERA_ELEVATION_DEG = -20.0
+CAMERA_DISTANCE_FACTOR = 1.3
+"""Default view: from the front left and a little above, at 1.3 x the scene's bounding-box diagonal."""
+
 GIF_MIN_FRAME_MS = 20
 """Browsers and Pillow treat GIF delays below 20 ms as 100 ms; faster playback must drop frames instead."""
 
@@ -98,33 +103,57 @@ def _ensure_offscreen_size(model: mujoco.MjModel, width: int, height: int) -> No
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
 
 
-def _skeleton_pairs(model: mujoco.MjModel) -> np.ndarray:
-    """(k, 2) body id pairs (parent, child) to draw as capsules: bodies without any geom that are not flex
-    vertices (the flex draws those) and whose parent is not the world. Empty when every body has geoms."""
+def _skeleton_pairs(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """What to draw for bodies without geoms (a robot built without meshes).
+
+    Returns:
+        (k, 2) body id pairs (parent, child) to join by capsules: geom-less bodies that are not flex vertices
+        (the flex draws those) and whose parent is not the world; and (s, 2) (body id, site id) pairs joining
+        such bodies to their sites (the grasp point, the sensor), drawn thinner.
+    """
     flex_bodies = set(np.asarray(model.flex_vertbodyid).tolist()) if model.nflex else set()
-    pairs = [
-        (int(model.body_parentid[b]), b)
-        for b in range(1, model.nbody)
-        if model.body_geomnum[b] == 0 and b not in flex_bodies and model.body_parentid[b] != 0
-    ]
-    return np.array(pairs, dtype=int).reshape(-1, 2)
+    bare = [b for b in range(1, model.nbody) if model.body_geomnum[b] == 0 and b not in flex_bodies]
+    pairs = [(int(model.body_parentid[b]), b) for b in bare if model.body_parentid[b] != 0]
+    bare_set = set(bare)
+    sites = [(int(model.site_bodyid[i]), i) for i in range(model.nsite) if model.site_bodyid[i] in bare_set]
+    return np.array(pairs, dtype=int).reshape(-1, 2), np.array(sites, dtype=int).reshape(-1, 2)
+
+
+def _auto_camera(model: mujoco.MjModel, data: mujoco.MjData) -> mujoco.MjvCamera:
+    """A free camera framing every body and flex vertex of the first frame, seen from the front left."""
+    pts = [data.xpos[1:]] + ([data.flexvert_xpos] if model.nflex else [])
+    p = np.vstack(pts) if model.nbody > 1 or model.nflex else np.zeros((1, 3))
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    cam = mujoco.MjvCamera()
+    mujoco.mjv_defaultFreeCamera(model, cam)
+    cam.lookat[:] = 0.5 * (lo + hi)
+    cam.distance = CAMERA_DISTANCE_FACTOR * max(float(np.linalg.norm(hi - lo)), 0.2)
+    cam.azimuth, cam.elevation = CAMERA_AZIMUTH_DEG, CAMERA_ELEVATION_DEG
+    return cam
+
+
+def _capsule(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, radius: float, rgba: Any) -> None:
+    if scene.ngeom >= scene.maxgeom or np.linalg.norm(b - a) < 1e-6:
+        return
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
+    scene.ngeom += 1
 
 
 def _add_overlay(
-    scene: mujoco.MjvScene, data: mujoco.MjData, pairs: np.ndarray, markers_m: np.ndarray
+    scene: mujoco.MjvScene,
+    data: mujoco.MjData,
+    skeleton: tuple[np.ndarray, np.ndarray],
+    markers_m: np.ndarray,
 ) -> None:
-    """Draw link capsules and marker spheres into ``scene`` after update_scene."""
-    eye = np.eye(3).ravel()
+    """Draw link capsules, body-to-site sticks and marker spheres into ``scene`` after update_scene."""
+    pairs, sites = skeleton
+    rgba = np.array(LINK_RGBA)
     for parent, child in pairs:
-        a, b = data.xpos[parent], data.xpos[child]
-        if scene.ngeom >= scene.maxgeom or np.linalg.norm(b - a) < 1e-6:
-            continue
-        g = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(
-            g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), eye, np.array(LINK_RGBA)
-        )
-        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, LINK_RADIUS_M, a, b)
-        scene.ngeom += 1
+        _capsule(scene, data.xpos[parent], data.xpos[child], LINK_RADIUS_M, rgba)
+    for body, site in sites:
+        _capsule(scene, data.xpos[body], data.site_xpos[site], 0.4 * LINK_RADIUS_M, rgba)
     for p in markers_m:
         if scene.ngeom >= scene.maxgeom:
             break
@@ -133,7 +162,7 @@ def _add_overlay(
             mujoco.mjtGeom.mjGEOM_SPHERE,
             np.full(3, MARKER_RADIUS_M),
             np.asarray(p, dtype=float),
-            eye,
+            np.eye(3).ravel(),
             np.array(MARKER_RGBA),
         )
         scene.ngeom += 1
@@ -221,8 +250,10 @@ def render_video(
         t_s: Snapshot times, (n,) [s]; when given, snapshots are resampled to ``fps`` at ``speed``, otherwise
             every snapshot is one frame.
         speed: Simulated seconds per video second (with ``t_s``).
-        camera: A camera name or id of the model, an MjvCamera, or None for a free camera framing the model.
-        markers_m: Points to mark with small spheres (e.g. the goal), (k, 3) in the world frame [m].
+        camera: A camera name or id of the model, an MjvCamera, or None for a free camera framing the bodies
+            and flex vertices of the first frame.
+        markers_m: Points to mark with small spheres (e.g. the goal), (k, 3) in the world frame [m] (the
+            robot base frame when the robot stands at the world origin).
 
     Bodies without geoms (a robot built without meshes) are drawn as capsules from their parent body, so
     the arm is visible in any scene.
@@ -257,13 +288,10 @@ def render_video(
     writer = _writer_for(path, fps)
     _ensure_offscreen_size(model, width, height)
     renderer, _backend = make_renderer(model, width, height)
-    cam: Any = camera
-    if camera is None:
-        cam = mujoco.MjvCamera()
-        mujoco.mjv_defaultFreeCamera(model, cam)
-    pairs = _skeleton_pairs(model)
+    skeleton = _skeleton_pairs(model)
     marks = np.zeros((0, 3)) if markers_m is None else np.asarray(markers_m, dtype=float).reshape(-1, 3)
     scratch = mujoco.MjData(model) if is_qpos else None
+    cam: Any = camera
     try:
         for i in order:
             if scratch is not None:
@@ -273,8 +301,10 @@ def render_video(
                 data = scratch
             else:
                 data = frames[int(i)]
+            if cam is None:
+                cam = _auto_camera(model, data)
             renderer.update_scene(data, camera=cam)
-            _add_overlay(renderer.scene, data, pairs, marks)
+            _add_overlay(renderer.scene, data, skeleton, marks)
             writer.append_data(renderer.render())
     finally:
         renderer.close()

@@ -69,16 +69,26 @@ def test_resampling_by_time(model: mujoco.MjModel, tmp_path: Path) -> None:
     np.testing.assert_array_equal(video.frame_indices(t, fps=10, speed=2.0), [0, 50])
 
 
-def test_geomless_bodies_are_drawn(model: mujoco.MjModel, tmp_path: Path) -> None:
-    """With the overlay the arm's capsules add lit pixels to an otherwise empty view."""
-    pairs = video._skeleton_pairs(model)
+def test_geomless_bodies_are_drawn(
+    model: mujoco.MjModel, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With the overlay the arm's capsules add lit pixels to the view; without it only the box shows."""
+    pairs, _sites = video._skeleton_pairs(model)
     names = {(model.body(int(a)).name, model.body(int(b)).name) for a, b in pairs}
     assert names == {("base", "link"), ("link", "tip")}
     d = mujoco.MjData(model)
     mujoco.mj_forward(model, d)
-    path = video.render_video(model, [d], tmp_path / "one.gif", width=96, height=64, markers_m=[[0, 0, 1.0]])
-    with Image.open(path) as im:
-        assert im.n_frames == 1
+
+    def lit(name: str) -> int:
+        path = video.render_video(model, [d], tmp_path / name, width=96, height=64, markers_m=[[0, 0, 1.0]])
+        with Image.open(path) as im:
+            assert im.n_frames == 1
+            return int((np.asarray(im.convert("L")) > 40).sum())
+
+    with_overlay = lit("with.gif")
+    monkeypatch.setattr(video, "_skeleton_pairs", lambda m: (np.zeros((0, 2), int), np.zeros((0, 2), int)))
+    without = lit("without.gif")
+    assert with_overlay > without + 20  # two 0.4 m capsules at ~1 m: dozens of pixels at 96 x 64
 
 
 def test_mp4_without_encoder_says_what_to_do(model: mujoco.MjModel, tmp_path: Path) -> None:
