@@ -858,11 +858,8 @@ def edge_check_points(src_in_base: np.ndarray, dst_in_base: np.ndarray, cfg: Pla
     """
     src = np.asarray(src_in_base, dtype=float).reshape(1, 3)
     dst = np.asarray(dst_in_base, dtype=float).reshape(1, 3)
-    pts = _edge_points(src, dst, cfg.waypoint_spacing_m, cfg.edge_resolution_m)[:, 0, :]
-    m = int(_pieces(np.linalg.norm(dst - src), cfg.waypoint_spacing_m)[0]) * max(
-        1, math.ceil(cfg.waypoint_spacing_m / cfg.edge_resolution_m - 1e-9)
-    )
-    return pts[: max(m - 1, 0)]
+    # One edge: no padding, exactly its m - 1 interior points.
+    return _edge_points(src, dst, cfg.waypoint_spacing_m, cfg.edge_resolution_m)[:, 0, :]
 
 
 def _grow(a: np.ndarray, cap: int) -> np.ndarray:
