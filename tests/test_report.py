@@ -266,6 +266,33 @@ def test_missing_logs_are_noted(tmp_path: Path) -> None:
     assert result.notes == ("1 of 6 trials have no MCAP log; figures omit them.",)
 
 
+def test_error_rows_with_nan_metrics(tmp_path: Path) -> None:
+    """A trial that raised is a row with outcome 'error', NaN metrics and no log: counted, not fatal."""
+    run = _make_run(tmp_path / "run", starts=(1,), trials=2)
+    trials = pd.read_csv(run / "trials.csv")
+    err = dict.fromkeys(trials.columns, float("nan"))
+    err.update(
+        variant="force-aware",
+        start=1,
+        trial=9,
+        seed=1,
+        success=False,
+        outcome="error",
+        replans=0,
+        slip=False,
+        start_x=0.66,
+        start_y=0.046,
+        start_z=0.52,
+    )
+    pd.concat([trials, pd.DataFrame([err])]).to_csv(run / "trials.csv", index=False)
+    result = build_report(run)
+    table = pd.read_csv(run / "report" / "table.csv")
+    fa = table[(table["variant"] == "force-aware") & (table["start"] == "total")].iloc[0]
+    assert (fa["trials"], fa["successes"]) == (3, 1)
+    assert "error: 1" in (run / "report" / "summary.md").read_text()
+    assert result.n_trials == 7
+
+
 def test_bad_inputs(tmp_path: Path) -> None:
     with pytest.raises(InputFileError, match="run directory not found"):
         build_report(tmp_path / "nope")
