@@ -7,6 +7,8 @@ these values; nothing here is computed.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 PAPER_GOAL_M: tuple[float, float, float] = (0.45, -0.43, 0.36)
@@ -137,5 +139,17 @@ def paper_row(start: int) -> PaperRow | None:
     """Table I row of ``start`` (1-based), or None when the paper has no such start."""
     for row in TABLE_I:
         if row.start == start:
+            return row
+    return None
+
+
+START_MATCH_TOLERANCE_M = 0.005
+"""A run's start is the paper's start when their positions agree to this [m] (Table I gives 2-3 decimals)."""
+
+
+def paper_row_at(xyz_m: Sequence[float]) -> PaperRow | None:
+    """Table I row whose start position is within :data:`START_MATCH_TOLERANCE_M` of ``xyz_m``, or None."""
+    for row in TABLE_I:
+        if math.dist(row.xyz_m, tuple(float(v) for v in xyz_m)) <= START_MATCH_TOLERANCE_M:
             return row
     return None

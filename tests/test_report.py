@@ -16,7 +16,7 @@ from branchbench.cli import app
 from branchbench.config import ExperimentConfig
 from branchbench.errors import InputFileError
 from branchbench.report import TRIAL_COLUMNS, build_report, load_context, trial_row_from_log
-from branchbench.report_tables import check_claims, wilson_interval
+from branchbench.report_tables import check_claims, table_i, table_markdown, wilson_interval
 
 GOAL = np.array(paper_data.PAPER_GOAL_M)
 Q_DOWN = np.array([0.0, 0.70710678, 0.0, 0.70710678])
@@ -214,6 +214,21 @@ def test_table_values(report, run_dir: Path) -> None:
     total = table[(table["variant"] == "force-aware") & (table["start"] == "total")].iloc[0]
     assert total["successes"] == 4 and total["trials"] == 6 and total["paper_successes"] == 39
     assert (total["wilson_low"], total["wilson_high"]) == pytest.approx(wilson_interval(4, 6), abs=1e-6)
+
+
+def test_paper_rows_matched_by_position(run_dir: Path) -> None:
+    """A config with a subset of the starts (smoke.toml: paper starts 1 and 3, numbered 1 and 2)."""
+    trials = pd.read_csv(run_dir / "trials.csv")
+    trials = trials[trials["variant"] == "force-aware"].copy()
+    s2 = trials["start"] == 2
+    trials.loc[s2, ["start_x", "start_y", "start_z"]] = paper_data.TABLE_I[2].xyz_m
+    table = table_i(trials.assign(success=trials["success"].astype(bool)), GOAL)
+    row2 = table[table["start"] == 2].iloc[0]
+    assert row2["paper_start"] == 3 and row2["paper_path_length_m"] == 0.743
+    assert "| Start-2 (paper Start-3) |" in table_markdown(table)
+    trials.loc[s2, "start_x"] = 0.9  # a start the paper does not have: no paper values
+    table = table_i(trials.assign(success=trials["success"].astype(bool)), GOAL)
+    assert math.isnan(table[table["start"] == 2].iloc[0]["paper_path_length_m"])
 
 
 def test_markdown_and_latex(report, run_dir: Path) -> None:
