@@ -79,6 +79,10 @@ _GOAL_PROBE_POINTS = 9
 
 _OFF = 1 << 10  # grid index offset: keeps cell indices positive for |p| < 1000 cells
 _SHIFT = 1 << 11  # cell index range per axis in the packed key
+#: Packed-key offsets of a cell's 27 neighbours (itself included).
+_CELL_OFFSETS = tuple(
+    (a * _SHIFT + b) * _SHIFT + c for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
+)
 
 
 class ZoneLookup(Protocol):
@@ -538,8 +542,8 @@ class Planner:
 
         # Start feasibility decides the mode: from a feasible start every node and edge must be feasible;
         # otherwise the "downhill" exit rule of the module docstring applies (slower, rare).
-        exiting = not bool(self.feasible(start[None, :])[0])
-        measure = np.zeros(cap)
+        exiting = not self._node_checker(False)(sx, sy, sz)
+        measure = np.zeros(cap if exiting else 1)
         zone_start = SAFE
         if exiting:
             measure[0] = float(self.exit_measure(start[None, :])[0])
@@ -552,7 +556,7 @@ class Planner:
         inv_h = 1.0 / r
         ox, oy, oz = (float(v) for v in self.lo)
         grid: dict[int, list[int]] = {}
-        offsets = [(a * _SHIFT + b) * _SHIFT + c for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
+        offsets = _CELL_OFFSETS
 
         def key(x: float, y: float, z: float) -> int:
             return ((int((x - ox) * inv_h + _OFF) * _SHIFT) + int((y - oy) * inv_h + _OFF)) * _SHIFT + int(
@@ -589,6 +593,7 @@ class Planner:
         samples = self._samples(rng)
         sqrt = math.sqrt
         q_arr = np.empty(3)
+        ones3 = np.ones(3)
 
         while True:
             if first_it < 0:
@@ -614,7 +619,8 @@ class Planner:
             else:
                 q_arr[0], q_arr[1], q_arr[2] = qx, qy, qz
                 d = xyz[:n] - q_arr
-                d2a = (d * d).sum(axis=1)
+                np.multiply(d, d, out=d)
+                d2a = d @ ones3  # row sums; matmul has the lowest fixed cost here
                 i_near = int(d2a.argmin())
                 dn2 = float(d2a[i_near])
             if dn2 <= 0.0:
@@ -637,8 +643,9 @@ class Planner:
                     # Small tree: reuse the scan of the sample. A node within r of the new node is within
                     # dn - step + r of the sample (triangle inequality); test those few exactly.
                     lim = dn - step + r if steered else r
+                    lim2 = lim * lim
                     near_idx, near_d2 = [], []
-                    for j in (d2a <= lim * lim).nonzero()[0].tolist():
+                    for j in (d2a <= lim2).nonzero()[0].tolist():
                         dx, dy, dz = xs[j] - qx, ys[j] - qy, zs[j] - qz
                         dj2 = dx * dx + dy * dy + dz * dz
                         if dj2 <= r2:
@@ -712,7 +719,8 @@ class Planner:
                         cost[kd] -= g
                         stack.extend(children[kd])
 
-            if (qx - gx) ** 2 + (qy - gy) ** 2 + (qz - gz) ** 2 <= goal_r2:
+            dgx, dgy, dgz = qx - gx, qy - gy, qz - gz
+            if dgx * dgx + dgy * dgy + dgz * dgz <= goal_r2:
                 goal_nodes.append(new)
                 if first_it < 0:
                     first_it = it
