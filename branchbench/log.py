@@ -710,6 +710,9 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
+_BY_TYPE_TOPICS = (WRENCH_TOPIC, JOINT_STATES_TOPIC, PLAN_TOPIC, EVENTS_TOPIC)
+
+
 def _scan(
     data: bytes, wanted: set[str] | None
 ) -> tuple[dict[int, _Channel], dict[str, dict[str, str]], bool]:
@@ -726,6 +729,8 @@ def _scan(
     metadata: dict[str, dict[str, str]] = {}
     keep: dict[int, _Channel | None] = {}
     ended = [False]  # saw DataEnd or Footer: the writer finished the file
+    # Types that read_log may find by type when their standard topic is absent (a bag from another driver).
+    wanted_types = {_short(TOPIC_TYPES[t]) for t in wanted or () if t in _BY_TYPE_TOPICS}
 
     def on_schema(content: bytes) -> None:
         s = Schema.read(ReadDataStream(io.BytesIO(content)))
@@ -740,7 +745,8 @@ def _scan(
             c.topic, s.name if s else "", s.encoding if s else "", s.data if s else b"", c.message_encoding
         )
         channels[c.id] = ch
-        keep[c.id] = ch if wanted is None or c.topic in wanted else None
+        wanted_type = _short(ch.schema_name) in wanted_types
+        keep[c.id] = ch if wanted is None or c.topic in wanted or wanted_type else None
 
     def on_messages(buf: bytes | memoryview, start: int, end: int, inner: bool) -> bool:
         """Parse records in buf[start:end]. Returns False on a truncated record."""

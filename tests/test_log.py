@@ -350,6 +350,7 @@ def test_reads_bag_written_by_another_ros2_writer(tmp_path: Path) -> None:
             )
     rec = log.read_log(path)
     assert len(rec.wrench) == 100 and rec.wrench["fx"].iloc[-1] == 99.0
+    assert len(log.read_log(path, topics=[log.WRENCH_TOPIC]).wrench) == 100  # found by type with a filter too
     assert rec.start_time_s == pytest.approx(t0, abs=1e-6)  # float64 at 1.7e9 s: resolution 2.4e-7 s
     assert rec.joint_states["q_shoulder_pan_joint"].iloc[5] == 5.0
     assert rec.tool_pose.empty and rec.events.empty
