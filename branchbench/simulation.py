@@ -153,6 +153,7 @@ class Simulation:
             self._vertex_body_pos0[i] = self.model.body_pos[ids.vertex_body[i]]
         self._free = np.arange(2, scene.geometry.n_vertices)
         self._started = False
+        self._last_sample_t: float | None = None  # time of the last sensor sample of the previous follow()
 
     def _steps(self, rate_hz: float, name: str) -> int:
         k = 1.0 / (rate_hz * self.cfg.scene.timestep_s)
@@ -332,6 +333,7 @@ class Simulation:
         R_s = d.site_xmat[ids.sensor_site].reshape(3, 3)
         self.sensor.tare(self._raw_wrench(), R_s)
         self._started = True
+        self._last_sample_t = None
         rod = d.flexvert_xpos.copy()
         g = self.scene.geometry.grasp_vertex
         dists = _distance_to_polyline(rod[: g + 1], model_pts)
@@ -416,7 +418,11 @@ class Simulation:
         peak_grasp = 0.0
         k = 0
         next_ctrl = 0
+        # Keep the sensor's 100 Hz grid across calls: a replan continues one period after the last sample
+        # (no duplicate sample at the hand-over).
         next_sample = 0
+        if self._last_sample_t is not None:
+            next_sample = max(0, round((self._last_sample_t + sps * self.dt_s - float(d.time)) / self.dt_s))
         next_frame = 0
         slip_until = -1
         slipped = False
@@ -518,6 +524,8 @@ class Simulation:
                 break
 
         n_rec = rec.n
+        if n_rec:
+            self._last_sample_t = float(rec.t[n_rec - 1])
         force = rec.wrench[:n_rec, :3].copy()
         torque = rec.wrench[:n_rec, 3:].copy()
         hold = d.ctrl[act].copy()

@@ -100,14 +100,17 @@ def test_force_stop(cfg) -> None:
     assert np.abs(r.force_n[-1]).max() > 5.0
     assert r.time_above_threshold_s == pytest.approx(1 / c.sensing.rate_hz)  # stopped at the first sample
     assert s.grasp_on
-    # A second follow() continues the same simulation (a replan): time goes on, no reset. Starting above
-    # the threshold, a disarmed force stop (force_stop_from_n) does not trip at once; backing off along the
-    # path lowers the force.
-    back = np.linspace(r.p_grasp_in_base, start, 3)
-    level = float(np.abs(r.force_n[-1]).max()) + 5.0
-    r2 = s.follow(back, _quats(c, 3), stop_on_force=True, time_limit_s=0.5, force_stop_from_n=level)
+    # A second follow() continues the same simulation (a replan): time goes on, no reset, and the sensor's
+    # 100 Hz grid continues across the hand-over (no duplicate sample; float round-off).
+    r2 = s.follow(p[-3:], _quats(c, 3), stop_on_force=False, time_limit_s=0.3)
     assert r2.t_start_s == pytest.approx(r.t_end_s)
-    assert r2.status in ("timeout", "done"), r2.reason
+    assert r2.force_t_s[0] - r.force_t_s[-1] == pytest.approx(1 / c.sensing.rate_hz, abs=1e-9)
+    assert r2.status == "timeout"
+    # Starting above the threshold, a disarmed force stop (force_stop_from_n) does not trip until the force
+    # passes that level.
+    r3 = s.follow(p[-3:], _quats(c, 3), stop_on_force=True, time_limit_s=0.3, force_stop_from_n=1000.0)
+    assert np.abs(r3.force_n[0]).max() > 5.0
+    assert r3.status == "timeout", r3.reason
 
 
 def test_same_seed_same_trace(cfg) -> None:
