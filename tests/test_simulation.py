@@ -217,3 +217,23 @@ def test_recorder_grows() -> None:
     rec.t[:2] = [1.0, 2.0]
     rec.grow()
     assert len(rec.t) == 4 and rec.R_sensor.shape == (4, 3, 3) and rec.t[:2].tolist() == [1.0, 2.0]
+
+
+def test_mujoco_warning_becomes_an_error_status(cfg) -> None:
+    import mujoco
+
+    s = Simulation.build(cfg, np.random.default_rng(0))
+    start = np.array(cfg.campaign.starts_m[0])
+    s.reset_to_start(start, np.array(cfg.campaign.start_quat_xyzw))
+    s.data.qvel[s.scene.ids.vertex_dof[10, 0]] = 1e30  # an exploded rod vertex
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: None)  # keep MuJoCo from writing MUJOCO_LOG.TXT into the cwd
+    try:
+        p = np.linspace(start, start + [0.0, 0.0, 0.02], 3)
+        r = s.follow(p, _quats(cfg, 3), stop_on_force=False, time_limit_s=1.0)
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    assert r.status == "error" and "mjWARN_BADQVEL" in r.reason
+    # The next trial starts clean: reset_to_start clears MuJoCo's warning counters.
+    st = s.reset_to_start(start, np.array(cfg.campaign.start_quat_xyzw))
+    assert st.shape_error_m < 0.02
