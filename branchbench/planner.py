@@ -80,6 +80,7 @@ _GOAL_PROBE_POINTS = 9
 _OFF = 1 << 10  # grid index offset: keeps cell indices positive for |p| < 1000 cells
 _SHIFT = 1 << 11  # cell index range per axis in the packed key
 #: Packed-key offsets of a cell's 27 neighbours (itself included).
+_EMPTY: list = []  # shared, never mutated: "no neighbours known yet"
 _CELL_OFFSETS = tuple(
     (a * _SHIFT + b) * _SHIFT + c for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
 )
@@ -563,8 +564,7 @@ class Planner:
                 (z - oz) * inv_h + _OFF
             )
 
-        grid[key(sx, sy, sz)] = [0]
-        grid_get = grid.get
+        grid_get = grid.get  # filled once the tree reaches _SCAN_BELOW nodes
 
         def within(x: float, y: float, z: float) -> tuple[list[int], list[float]]:
             """Nodes within r of (x, y, z) and their squared distances: hashed cells (exact for radius r)."""
@@ -612,7 +612,10 @@ class Planner:
 
             # Nearest node: among the hashed neighbours when one is within r (then it is the true nearest),
             # else a vectorized scan of the live prefix.
-            near_idx, near_d2 = within(qx, qy, qz) if n >= _SCAN_BELOW else ([], [])
+            if n >= _SCAN_BELOW:
+                near_idx, near_d2 = within(qx, qy, qz)
+            else:
+                near_idx = near_d2 = _EMPTY
             if near_idx:
                 m = near_d2.index(min(near_d2))
                 i_near, dn2 = near_idx[m], near_d2[m]
@@ -631,7 +634,7 @@ class Planner:
                 dn = sqrt(dn2)
                 f = step / dn
                 qx, qy, qz = px + (qx - px) * f, py + (qy - py) * f, pz + (qz - pz) * f
-                near_idx = []  # neighbours were of the sample, not of the new node
+                near_idx = _EMPTY  # neighbours were of the sample, not of the new node
             if not node_ok(qx, qy, qz):
                 continue
 
@@ -653,10 +656,10 @@ class Planner:
                             near_d2.append(dj2)
                 if not near_idx:  # the nearest node is within step <= r: only by rounding
                     near_idx, near_d2 = [i_near], [dn2]
-            near_d = [sqrt(v) for v in near_d2]
+            near_d = list(map(sqrt, near_d2))
 
             # Choose parent: the cheapest neighbour whose edge is valid (edges checked in cost order).
-            via = [cost[j] + dj for j, dj in zip(near_idx, near_d, strict=True)]
+            via = [cost[j] + dj for j, dj in zip(near_idx, near_d)]  # noqa: B905 (equal by construction)
             if check_edges:
                 order = sorted(range(len(via)), key=via.__getitem__)
                 ok = edge_ok(xyz, np.array([near_idx[o] for o in order]), qx, qy, qz, True)
@@ -686,13 +689,17 @@ class Planner:
             children[i_par].append(new)
             if exiting:
                 measure[new] = float(self.exit_measure(np.array([[qx, qy, qz]]))[0])
-            kk = key(qx, qy, qz)
-            cell = grid_get(kk)
-            if cell is None:
-                grid[kk] = [new]
-            else:
-                cell.append(new)
             n += 1
+            if n > _SCAN_BELOW:
+                kk = key(qx, qy, qz)
+                cell = grid_get(kk)
+                if cell is None:
+                    grid[kk] = [new]
+                else:
+                    cell.append(new)
+            elif n == _SCAN_BELOW:  # from now on neighbours come from the hash: fill it once
+                for j in range(n):
+                    grid.setdefault(key(xs[j], ys[j], zs[j]), []).append(j)
 
             # Rewire: neighbours that get cheaper through the new node. Penalties are per node and do not
             # depend on the parent, so only the path part of the cost changes.
