@@ -17,6 +17,7 @@ config passed in (or the defaults, which are the paper's values) gives goal, thr
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -83,6 +84,7 @@ class RunContext:
         threshold_mode: "per_axis" or "norm".
         slip_force_n: Grasp slip force [N].
         starts_m: Configured starts, (k, 3) [m] (start i is row i - 1).
+        grasp_offset_m: tool0 -> grasp point along tool0 z, for poses computed from joint states [m].
         info: Run facts for the summary (seed, config digest, git revision, ...).
         source: Where the config came from ("run.json", "config", "defaults").
     """
@@ -93,6 +95,7 @@ class RunContext:
     threshold_mode: str
     slip_force_n: float
     starts_m: np.ndarray
+    grasp_offset_m: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
     source: str = "defaults"
 
@@ -108,6 +111,7 @@ class RunContext:
             threshold_mode=str(cfg.sensing.threshold_mode),
             slip_force_n=float(cfg.branch.slip_force_n),
             starts_m=np.array(cfg.campaign.starts_m, dtype=float).reshape(-1, 3),
+            grasp_offset_m=float(cfg.scene.grasp_offset_m),
             info=dict(info or {}),
             source=source,
         )
@@ -202,13 +206,46 @@ def _time_above(t: np.ndarray, above: np.ndarray) -> float:
     return float(dt[above].sum())
 
 
+@functools.cache
+def _kinematics() -> Any:
+    from branchbench.kinematics import Kinematics
+
+    return Kinematics()
+
+
+def executed_path_in_base(rec: log.TrialRecord, ctx: RunContext) -> tuple[np.ndarray, np.ndarray, str]:
+    """The grasp point's executed path: from /grasp_pose, else /tool_pose (tool0), else computed from
+    /joint_states with the UR5 model (pinocchio FK of example-robot-data's UR5, base_link frame) plus
+    ``ctx.grasp_offset_m`` along tool0 z.
+
+    Returns:
+        (t_s (n,) [s], p (n, 3) [m], source: "grasp", "tool", "joint_states" or "none").
+    """
+    for df, source in ((rec.grasp_pose, "grasp"), (rec.tool_pose, "tool")):
+        if len(df):
+            return df["t_s"].to_numpy(dtype=float), df[["x", "y", "z"]].to_numpy(dtype=float), source
+    from branchbench.kinematics import ARM_JOINTS
+
+    cols = [f"q_{name}" for name in ARM_JOINTS]
+    js = rec.joint_states
+    if len(js) and all(c in js.columns for c in cols):
+        q = js[cols].to_numpy(dtype=float)
+        ok = np.isfinite(q).all(axis=1)
+        kin = _kinematics()
+        p = np.empty((int(ok.sum()), 3))
+        for i, qi in enumerate(q[ok]):
+            pose = kin.fk(qi)
+            p[i] = pose.p_tool_in_base + pose.R_base_tool[:, 2] * ctx.grasp_offset_m
+        return js["t_s"].to_numpy(dtype=float)[ok], p, "joint_states"
+    return np.zeros(0), np.zeros((0, 3)), "none"
+
+
 def trial_row_from_log(rec: log.TrialRecord, ctx: RunContext, default_variant: str) -> dict[str, Any]:
     """One trials.csv row derived from a log (see the module docstring for how the outcome is found)."""
     meta = rec.metadata.get("trial", {})
     m = _LOG_NAME.match(rec.path.stem)
     variant = meta.get("variant") or (m.group("variant") if m else default_variant)
-    pose = rec.grasp_pose if len(rec.grasp_pose) else rec.tool_pose
-    p = pose[["x", "y", "z"]].to_numpy(dtype=float) if len(pose) else np.zeros((0, 3))
+    _, p, pose_source = executed_path_in_base(rec, ctx)
     start_txt = meta.get("start") or (m.group("start") if m else None)
     start = int(start_txt) if start_txt is not None else _nearest_start(p[0] if len(p) else None, ctx)
     trial_txt = meta.get("trial") or (m.group("trial") if m else None)
@@ -266,7 +303,7 @@ def trial_row_from_log(rec: log.TrialRecord, ctx: RunContext, default_variant: s
         "start_z": p[0, 2] if len(p) else math.nan,
         "outcome_source": source,
         "log_path": str(rec.path),
-        "pose_topic": "grasp" if len(rec.grasp_pose) else ("tool" if len(rec.tool_pose) else "none"),
+        "pose_topic": pose_source,
         "truncated": rec.truncated,
     }
 

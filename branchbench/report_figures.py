@@ -182,9 +182,13 @@ def _downsample(p: np.ndarray) -> np.ndarray:
     return p[idx]
 
 
-def _executed_path(rec: log.TrialRecord) -> np.ndarray:
-    pose = rec.grasp_pose if len(rec.grasp_pose) else rec.tool_pose
-    return pose[["x", "y", "z"]].to_numpy(dtype=float)
+def _executed_path(rec: log.TrialRecord, ctx: Any) -> np.ndarray:
+    from branchbench.report import executed_path_in_base
+
+    return executed_path_in_base(rec, ctx)[1]
+
+
+_PATH_TOPICS = [log.GRASP_POSE_TOPIC, log.TOOL_POSE_TOPIC, log.JOINT_STATES_TOPIC]
 
 
 def _pick_replanned(trials: pd.DataFrame) -> tuple[pd.Series, log.TrialRecord] | None:
@@ -220,7 +224,7 @@ def replanned_paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         label = "first plan" if k == 0 else (f"replan {k}" if k in (1, n - 1) else None)
         ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.2, marker=".", ms=3, label=label)
         ax2.plot(p[:, 0], p[:, 2], color=colour, lw=1.2, marker=".", ms=3, label=label)
-    ex = _downsample(_executed_path(rec))
+    ex = _downsample(_executed_path(rec, ctx))
     if len(ex):
         ax3.plot(ex[:, 0], ex[:, 1], ex[:, 2], color="black", lw=2.0, ls=":", label="followed path")
         ax2.plot(ex[:, 0], ex[:, 2], color="black", lw=2.0, ls=":", label="followed path")
@@ -264,8 +268,8 @@ def paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         ax = fig.add_subplot(nrows, ncols, i + 1, projection="3d")
         rows = with_logs[with_logs["start"] == s]
         for _, row in rows.iterrows():
-            rec = log.read_log(row["log_path"], topics=[log.GRASP_POSE_TOPIC, log.TOOL_POSE_TOPIC])
-            p = _downsample(_executed_path(rec))
+            rec = log.read_log(row["log_path"], topics=_PATH_TOPICS)
+            p = _downsample(_executed_path(rec, ctx))
             if len(p):
                 ax.plot(
                     p[:, 0],

@@ -358,6 +358,41 @@ def test_report_on_real_robot_bags(tmp_path: Path) -> None:
     assert (bags / "report" / "summary.md").is_file() and (bags / "report" / "forces.png").is_file()
 
 
+def test_bag_with_only_wrench_and_joint_states(tmp_path: Path) -> None:
+    """What the real UR5 driver records by default: the wrench and /joint_states (in the driver's order, not
+    the URDF's). The grasp point path comes from forward kinematics; checked against the UR5's published DH
+    geometry: at q = 0 tool0 is at (a2 + a3, d4 + d6, d1 - d5) = (0.81725, 0.19145, -0.005491) m in base_link
+    with its z axis along +y, and turning the shoulder pan by theta moves the grasp point on a circle."""
+    cfg = ExperimentConfig()
+    off = cfg.scene.grasp_offset_m
+    n, theta = 201, 0.6
+    t = np.linspace(0.0, 2.0, n)
+    driver_order = [
+        "shoulder_lift_joint",
+        "elbow_joint",
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+        "shoulder_pan_joint",
+    ]
+    q = np.zeros((n, 6))
+    q[:, 5] = np.linspace(0.0, theta, n)
+    path = tmp_path / "ur5.mcap"
+    with log.TrialLog(path) as lg:
+        lg.write_wrenches(t, np.zeros((n, 3)), np.zeros((n, 3)), "tool0")
+        lg.write_joint_states(t, driver_order, q)
+    row = trial_row_from_log(log.read_log(path), load_context(tmp_path), "robot")
+    assert row["pose_topic"] == "joint_states"
+    # DH numbers are given to 1e-6 m; pinocchio reproduces them to rounding.
+    np.testing.assert_allclose(
+        [row["start_x"], row["start_y"], row["start_z"]], [0.81725, 0.19145 + off, -0.005491], atol=1e-6
+    )
+    r = math.hypot(0.81725, 0.19145 + off)
+    # Chords of a circle: the sum falls short of r * theta by r theta^3 / (24 n^2) ~ 1e-7 m.
+    assert row["path_length_m"] == pytest.approx(r * theta, abs=1e-6)
+    assert row["outcome"] == "failure" and row["outcome_source"] == "inferred"
+
+
 def test_bag_slip_inferred_from_force_collapse(tmp_path: Path) -> None:
     path = tmp_path / "bag.mcap"
     _write_trial_log(path, "baseline", np.array(paper_data.TABLE_I[0].xyz_m), 5.0, False, with_events=False)
