@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 PAPER_GOAL_M: tuple[float, float, float] = (0.45, -0.43, 0.36)
 """Common goal of the grasp point, UR5 base frame [m] (Table I header)."""
@@ -147,7 +148,7 @@ START_MATCH_TOLERANCE_M = 0.005
 """A run's start is the paper's start when their positions agree to this [m] (Table I gives 2-3 decimals)."""
 
 
-def paper_row_at(xyz_m: Sequence[float]) -> PaperRow | None:
+def paper_row_at(xyz_m: Sequence[float] | Any) -> PaperRow | None:
     """Table I row whose start position is within :data:`START_MATCH_TOLERANCE_M` of ``xyz_m``, or None."""
     for row in TABLE_I:
         if math.dist(row.xyz_m, tuple(float(v) for v in xyz_m)) <= START_MATCH_TOLERANCE_M:
