@@ -141,7 +141,18 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
             if not vals.size:
                 continue
             x = i + (k - (len(variants) - 1) / 2) * width
-            ax.boxplot([vals], positions=[x], widths=width * 0.8, showfliers=False, manage_ticks=False)
+            line = {"color": colour}
+            ax.boxplot(
+                [vals],
+                positions=[x],
+                widths=width * 0.8,
+                showfliers=False,
+                manage_ticks=False,
+                boxprops=line,
+                whiskerprops=line,
+                capprops=line,
+                medianprops={"color": colour, "lw": 2},
+            )
             # Deterministic spread (no random jitter): points in rank order across the box width.
             spread = np.linspace(-0.3, 0.3, vals.size) * width if vals.size > 1 else np.zeros(1)
             outs = trials.loc[sel, "outcome"].to_numpy()[np.isfinite(peak[sel].to_numpy())]
