@@ -88,7 +88,7 @@ def plan_figure(
     child = np.flatnonzero(plan.tree_parent >= 0)
     if child.size:
         segs = np.stack([plan.tree_in_base[plan.tree_parent[child]], plan.tree_in_base[child]], axis=1)
-        ax.add_collection3d(Line3DCollection(segs, colors="0.55", linewidths=0.4, alpha=0.35))
+        ax.add_collection3d(Line3DCollection(segs, colors="0.5", linewidths=0.5, alpha=0.45))
 
     for k, z in enumerate(failed_paths):
         z = np.asarray(z, float)
@@ -139,7 +139,7 @@ def plan_figure(
     ax.set_title(
         title
         or f"{plan.variant}: {len(wp)} waypoints, {plan.iterations} iterations, {plan.nodes} nodes"
-        + (f", {plan.failed_paths} failed paths penalised" if plan.failed_paths else "")
+        + (f", {plan.failed_paths} failed path(s) penalised" if plan.failed_paths else "")
     )
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
