@@ -159,10 +159,10 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
             ax.scatter(
                 x + spread[np.argsort(np.argsort(vals))],
                 vals,
-                s=14,
+                s=24,
                 color=[_outcome_colour(o) for o in outs],
-                edgecolors=colour,
-                linewidths=0.8,
+                edgecolors="white",
+                linewidths=0.5,
                 zorder=3,
             )
     ax.axhline(ctx.threshold_n, color="tab:green", lw=1, label=f"{ctx.threshold_n:g} N bound")
@@ -180,7 +180,7 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     handles += [Line2D([], [], marker="o", ls="", color=_outcome_colour(o), label=o) for o in outcomes]
     handles += ax.get_legend_handles_labels()[0]
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.set_title("Peak force per trial (box edges: variant; point fill: outcome)", fontsize=10)
+    ax.set_title("Peak force per trial (box colour: variant; point colour: outcome)", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     fig.savefig(path, dpi=DPI)
     return path
