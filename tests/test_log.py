@@ -148,10 +148,11 @@ def test_msgdefs_are_complete_ros2_definitions() -> None:
 # --- round trip ---------------------------------------------------------------------------------------------
 
 
-def test_round_trip(tmp_path: Path) -> None:
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_round_trip(tmp_path: Path, compression: str) -> None:
     d = _trial(np.random.default_rng(0))
     path = tmp_path / "trial.mcap"
-    _write_trial(path, d)
+    _write_trial(path, d, compression=compression)
     rec = log.read_log(path)
     assert not rec.truncated and rec.skipped_messages == 0
     assert list(rec.wrench.columns) == list(log.WRENCH_COLUMNS)
