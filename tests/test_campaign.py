@@ -81,7 +81,7 @@ def test_two_workers_give_the_same_table(smoke_run: Path, tmp_module: Path) -> N
     cfg = smoke_cfg(tmp_module)
     out = tmp_module / "two"
     run_campaign(cfg, out, trial_specs(cfg), workers=2)
-    pd.testing.assert_frame_equal(table(out), table(smoke_run))
+    pd.testing.assert_frame_equal(table(out), table(smoke_run), check_dtype=False)
 
 
 def test_rerun_skips_finished_trials(smoke_run: Path, tmp_module: Path) -> None:
@@ -116,7 +116,7 @@ def test_resume_after_sigkill_matches_uninterrupted(smoke_run: Path, tmp_module:
     done = subprocess.run([*cmd, "--workers", "2"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert f"{n_before} already done" in done.stdout
-    pd.testing.assert_frame_equal(table(out), table(smoke_run))
+    pd.testing.assert_frame_equal(table(out), table(smoke_run), check_dtype=False)
 
 
 def test_dask_local_cluster(smoke_run: Path, tmp_module: Path) -> None:
@@ -128,7 +128,7 @@ def test_dask_local_cluster(smoke_run: Path, tmp_module: Path) -> None:
     assert summary.ran == 2
     ref = table(smoke_run)
     ref = ref[(ref.variant == "force-aware") & (ref.start == 1)].reset_index(drop=True)
-    pd.testing.assert_frame_equal(table(out), ref)
+    pd.testing.assert_frame_equal(table(out), ref, check_dtype=False)  # 0.0 reads back as int
 
 
 @pytest.mark.parametrize(
