@@ -172,8 +172,8 @@ class PlannerConfig(_Section):
     replan_refine_iterations: int | None = Field(
         None,
         ge=0,
-        description="refine_iterations for force-aware replans (omit: refine_iterations). The "
-        "penalty acts through choose-parent and rewiring, so refining lets it move the new path further away.",
+        description="refine_iterations for force-aware replans (omit: refine_iterations). The penalty "
+        "acts through choose-parent and rewiring, so refining lets it move the new path further away.",
     )
     exit_grid_m: float = Field(
         0.02,
