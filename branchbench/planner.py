@@ -34,15 +34,22 @@ the exact distance to the box). A node that is not feasible is accepted only if 
 grown from a feasible start therefore never leaves the feasible set, and one grown from a caution start
 never goes deeper into caution and never enters a risky zone.
 
-Speed (no structure is rebuilt per iteration): nodes live in preallocated numpy arrays (grown by doubling
-past ``max_iterations`` when a wall-time budget is used); neighbours come from a spatial hash of cell size r
-(exact for radius-r queries: every node within r of a point lies in its 27 cells, so the nearest node found
-there is the true nearest as soon as it is within r; otherwise a vectorized scan of the live prefix). Scalar
-3-vector arithmetic uses Python floats, which beat numpy calls on tiny arrays. Edge checks for the convex
-part of the constraints (box, reach ball, half-space) need only the end points; zone checks are vectorized
-over all sample points of all candidate edges. Random numbers are drawn in fixed-size batches, so the same
-config and ``numpy.random.Generator`` seed give the same plan, bit for bit, as long as no wall-time budget
-(``refine_time_s``, ``max_time_s``) cuts the search.
+Edges and waypoints. Every edge is checked at points no more than ``edge_resolution_m`` apart that include,
+bit for bit, the waypoints the edge will carry (``waypoint_spacing_m``; see :func:`edge_check_points`), so
+every waypoint of a plan has been checked. Plans keep the tree's vertices (no corner cutting) and get their
+orientations by SLERP from the start to the goal quaternion by arc-length fraction.
+
+Speed (no structure is rebuilt per iteration): node positions live in a preallocated numpy array (grown by
+doubling when a wall-time budget is used) mirrored in Python lists for scalar access; costs, parents and
+children are Python lists. Neighbours come from a spatial hash of cell size r, filled once the tree has
+``_SCAN_BELOW`` nodes (exact for radius-r queries: every node within r of a point lies in its 27 cells, so
+the nearest node found there is the true nearest as soon as it is within r; otherwise, and for small trees,
+a vectorized scan of the live prefix). Scalar 3-vector arithmetic uses Python floats, which beat numpy
+calls on tiny arrays. The convex part of the constraints (box, reach ball, half-space) holds on an edge
+when it holds at both ends; zone checks are vectorized over all check points of all candidate edges.
+Random numbers come in batches of fixed, doubling sizes, so the same config and ``numpy.random.Generator``
+seed give the same plan, bit for bit, as long as no wall-time budget (``refine_time_s``, ``max_time_s``)
+cuts the search.
 """
 
 from __future__ import annotations
