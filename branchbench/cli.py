@@ -309,10 +309,10 @@ def _plan_point(
 def plan_cmd(
     config: ConfigOpt = DEFAULT_CONFIG,
     start: Annotated[
-        str, typer.Option("--start", help="Start: 1-based index into campaign.starts_m, or x,y,z [m].")
+        str, typer.Option("--start", help="Start: 1-based index into campaign.starts_m, or x,y,z in metres.")
     ] = "1",
     goal: Annotated[
-        str | None, typer.Option("--goal", help="Goal x,y,z [m] (default campaign.goal_m).")
+        str | None, typer.Option("--goal", help="Goal x,y,z in metres (default campaign.goal_m).")
     ] = None,
     variant: Annotated[
         str | None, typer.Option("--variant", help="baseline | informed | force-aware (default: config).")
