@@ -5,7 +5,8 @@ One TOML file describes a whole experiment. Every section is a frozen pydantic m
 each field's description (and in the field name where it carries one: ``_m``, ``_s``, ``_n``, ``_pa``).
 
 A file may start with ``extends = "other.toml"`` (relative to itself): its tables are merged over the
-other file's, key by key. Load with :func:`load_config`; apply command-line flags with :func:`with_overrides`, which re-validates.
+other file's, key by key. Load with :func:`load_config`; apply command-line flags with
+:func:`with_overrides`, which re-validates.
 """
 
 from __future__ import annotations
@@ -174,6 +175,11 @@ class PlannerConfig(_Section):
         ge=0,
         description="refine_iterations for force-aware replans (omit: refine_iterations). The penalty "
         "acts through choose-parent and rewiring, so refining lets it move the new path further away.",
+    )
+    finish_at_goal_center: bool = Field(
+        True,
+        description="Append the goal centre to the path when the straight segment from the first node in the "
+        "goal region to it is feasible (the paper's code stops at the region's edge).",
     )
     exit_grid_m: float = Field(
         0.02,

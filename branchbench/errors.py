@@ -22,7 +22,7 @@ class InputFileError(BranchbenchError):
 
 
 class SolverError(BranchbenchError):
-    """A numerical solver failed in a way the caller cannot recover from; carries what is needed to inspect it."""
+    """A numerical solver failed unrecoverably; the message carries what is needed to inspect it."""
 
     exit_code = 3
 

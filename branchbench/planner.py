@@ -135,7 +135,8 @@ class Plan:
         start_in_base: (3,) start of the search [m].
         goal_in_base: (3,) centre of the goal region [m].
         goal_radius_m: Goal region radius R [m].
-        cost: Tree cost of the path: length plus any penalties [m + 1/m].
+        cost: Tree cost of the path to the goal-region node: length plus any penalties [m + 1/m]
+            (a final segment to the goal centre, ``finish_at_goal_center``, is not a tree edge).
         length_m: Length of the path [m].
         iterations: RRT* iterations run (samples drawn).
         nodes: Tree size at the end.
@@ -473,6 +474,8 @@ class Planner:
         while s.parent[path[-1]] >= 0:
             path.append(int(s.parent[path[-1]]))
         nodes = s.nodes[path[::-1]]  # (k, 3) [m]
+        if self.cfg.finish_at_goal_center and self._can_finish_at_centre(nodes[-1]):
+            nodes = np.vstack([nodes, self.goal_in_base])  # not a tree node: the tree cost is unchanged
         wps = _resample(nodes, self.cfg.waypoint_spacing_m)
         quats = slerp_along_path(wps, q_start, self.quat_goal_xyzw)
         return Plan(
@@ -495,6 +498,13 @@ class Planner:
             tree_parent=_frozen(s.parent, dtype=np.int64),
             failed_paths=penalty.count,
         )
+
+    def _can_finish_at_centre(self, p_end: np.ndarray) -> bool:
+        """The segment from a feasible path end inside the goal region to the goal centre is feasible."""
+        if np.linalg.norm(p_end - self.goal_in_base) < 1e-9 or not self.feasible(p_end[None])[0]:
+            return False
+        pts = np.vstack([edge_check_points(p_end, self.goal_in_base, self.cfg), self.goal_in_base])
+        return bool(self.feasible(pts).all())
 
     def replan(self, state: GraspState, failed_paths: Sequence[np.ndarray], rng: np.random.Generator) -> Plan:
         """Force-aware replanning: from the current grasp pose, away from all failed paths, to the goal.

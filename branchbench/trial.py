@@ -174,13 +174,11 @@ def run_trial(
                 force_stop_from_n=stop_from,
                 time_limit_s=remaining,
                 log=log,
-                goal_m=goal,
-                goal_radius_m=R,
             )
             totals.add(res)
-            if res.status == "done":
+            if res.status == "done":  # the plan was followed to its end; judge where the grasp point is
                 held = sim.grasp_on
-                if res.reached_goal and held:
+                if np.linalg.norm(res.p_grasp_in_base - goal) <= R and held:
                     outcome, reason = "success", "grasp point in the goal region"
                 else:
                     outcome, reason = (

@@ -93,8 +93,13 @@ def test_baseline_stays_in_box_and_reaches_goal(cfg: ExperimentConfig, planners:
             plan = planners["baseline"].plan(start, _quat(cfg), np.random.default_rng(seed))
             assert np.all(plan.tree_in_base >= lo) and np.all(plan.tree_in_base <= hi)
             assert plan.goal_offset_m <= cfg.planner.goal_radius_m
-            # Tree cost of a penalty-free path is its length (sums of the same edge lengths: 1e-9 m).
-            assert plan.cost == pytest.approx(plan.length_m, abs=1e-9)
+            # Tree cost of a penalty-free path is its length (sums of the same edge lengths: 1e-9 m),
+            # less the final segment to the goal centre when one was appended (not a tree edge).
+            nodes = plan.path_nodes_in_base
+            extra = 0.0
+            if np.array_equal(nodes[-1], plan.goal_in_base) and len(nodes) > 1:
+                extra = float(np.linalg.norm(nodes[-1] - nodes[-2]))
+            assert plan.cost == pytest.approx(plan.length_m - extra, abs=1e-9)
 
 
 def test_orientations_slerp_from_start_to_goal(cfg: ExperimentConfig, planners: dict[str, Planner]) -> None:
@@ -341,3 +346,20 @@ def test_plan_command_errors(tmp_path: Path) -> None:
     )
     assert res.exit_code == 0, res.output
     assert load_plan(out).meta["start_index"] is None
+
+
+def test_plans_finish_at_the_goal_centre_when_feasible(cfg: ExperimentConfig, smap: SafetyMap) -> None:
+    """The last segment to the goal centre is appended only when it is feasible; without the option the
+    path ends at the first node inside the goal region."""
+    goal = np.array(cfg.campaign.goal_m)
+    on = Planner.from_config(cfg, smap, variant="informed")
+    off = Planner.from_config(
+        with_overrides(cfg, {"planner.finish_at_goal_center": False}), smap, variant="informed"
+    )
+    for seed in SEEDS:
+        a = on.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(seed))
+        b = off.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(seed))
+        assert np.array_equal(a.p_grasp_in_base[-1], goal)  # the goal (0.45, -0.43, 0.36) is SAFE
+        assert 0.0 < b.goal_offset_m <= cfg.planner.goal_radius_m
+        assert a.cost == b.cost  # the same tree: the extra segment is not a tree edge
+        _assert_in_feasible_set(_check_points(a, cfg), cfg, smap)
