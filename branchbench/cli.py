@@ -126,26 +126,36 @@ def execute_cmd(
     video: Annotated[
         Path | None, typer.Option("--video", help="Also render the run offscreen to this .gif or .mp4.")
     ] = None,
+    replan: Annotated[
+        bool,
+        typer.Option(
+            "--replan/--open-loop",
+            help="--replan: one closed-loop force-aware trial (replan when the force passes "
+            "sensing.threshold_n). Default: open loop.",
+        ),
+    ] = False,
 ) -> None:
-    """Follow a plan open loop in the MuJoCo UR5 + branch scene (no replanning).
+    """Follow a plan in the MuJoCo UR5 + branch scene: open loop, or closed loop with --replan.
 
     Settles at the start (rod in the model's shape, grasp on, sensor tared), follows the waypoints and stops
     at the end, on slip or at campaign.time_limit_s. Writes OUT/trial.mcap (ROS 2 messages) and
     OUT/summary.json (outcome, goal offset, peak force per axis and norm, slip, sim and wall time, steps).
     """
-    from branchbench.execute import execute_plan
+    from branchbench.execute import execute_closed_loop, execute_plan
     from branchbench.plan_file import load_plan
 
     with user_errors():
         cfg = load(config)
         pf = load_plan(plan)
-        outputs = execute_plan(cfg, pf, out, start_index=start, seed=seed, video_path=video, plan_path=plan)
+        run = execute_closed_loop if replan else execute_plan
+        outputs = run(cfg, pf, out, start_index=start, seed=seed, video_path=video, plan_path=plan)
         s = outputs.summary
         typer.echo(
             f"{s['outcome']}: goal offset {s['goal_offset_m']:.3f} m, "
             f"peak |F| {s['peak_force_norm_n']:.1f} N "
             f"(axes {', '.join(f'{f:.1f}' for f in s['peak_force_n'])} N), slip {s['slip']}, "
             f"{s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s"
+            + (f", {s['replans']} replans" if "replans" in s else "")
         )
         for p in (outputs.mcap_path, outputs.summary_path, outputs.video_path):
             if p is not None:

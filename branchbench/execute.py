@@ -156,3 +156,86 @@ def execute_plan(
             markers_m=goal[None, :],
         )
     return ExecuteOutputs(summary, mcap_path, summary_path, written_video)
+
+
+def execute_closed_loop(
+    cfg: ExperimentConfig,
+    plan: PlanFile,
+    out_dir: Path,
+    *,
+    start_index: int | None = None,
+    seed: int | None = None,
+    video_path: Path | None = None,
+    plan_path: Path | None = None,
+) -> ExecuteOutputs:
+    """Follow ``plan`` with force-aware replanning (``execute --replan``): one closed-loop trial.
+
+    The plan is followed first; when the force test trips the planner (variant ``force-aware``) replans from
+    the current grasp pose away from every failed path, exactly as in a campaign trial (:mod:`trial`).
+    ``seed`` seeds the sensor noise and the planner (default ``campaign.seed``).
+    """
+    from branchbench import log as mlog
+    from branchbench.planner import Planner
+    from branchbench.safety_map import load_or_build_safety_map
+    from branchbench.simulation import Simulation
+    from branchbench.trial import TrialSpec, run_trial_detailed
+
+    starts = cfg.campaign.starts_m
+    if start_index is not None and not 1 <= start_index <= len(starts):
+        raise ConfigError(f"--start {start_index}: valid starts are 1..{len(starts)} (campaign.starts_m)")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputFileError(f"{out_dir}: cannot create output directory: {err}") from None
+    seed = cfg.campaign.seed if seed is None else seed
+    start = np.array(starts[start_index - 1]) if start_index else plan.p_grasp_in_base[0]
+    wall0 = time.perf_counter()
+    smap = load_or_build_safety_map(
+        cfg.model, cfg.branch.grasp_arc_length_m, np.array(cfg.scene.branch_base_in_base_m)
+    )
+    planner = Planner.from_config(cfg, smap, variant="force-aware")
+    sim = Simulation.build(cfg, np.random.default_rng(seed))
+    spec = TrialSpec("force-aware", start_index or 0, 1, seed)
+    mcap_path = out_dir / "trial.mcap"
+    with mlog.TrialLog(mcap_path) as log:
+        log.write_metadata("config", {"digest": cfg.digest(), "seed": str(seed)})
+        result, follows = run_trial_detailed(
+            cfg,
+            spec,
+            sim,
+            planner,
+            log,
+            start_in_base=start,
+            first_waypoints=(plan.p_grasp_in_base, plan.quat_xyzw),
+            record_qpos_hz=VIDEO_FPS if video_path else None,
+        )
+    summary: dict[str, Any] = {
+        **result.row(),
+        "goal_m": list(cfg.campaign.goal_m),
+        "goal_radius_m": cfg.planner.goal_radius_m,
+        "threshold_n": cfg.sensing.threshold_n,
+        "sim_time_s": result.trial_time_s,
+        "wall_time_s": time.perf_counter() - wall0,
+        "plan": str(plan_path) if plan_path else None,
+        "plan_variant": plan.variant,
+        "config_digest": cfg.digest(),
+        "machine": platform.node(),
+    }
+    summary["peak_force_n"] = [result.peak_fx_n, result.peak_fy_n, result.peak_fz_n]
+    summary_path = out_dir / "summary.json"
+    _write_json_atomic(summary_path, summary)
+    written_video = None
+    if video_path is not None:
+        from branchbench.video import render_video
+
+        frames = [f.qpos_frames for f in follows if len(f.qpos_frames)]
+        times = [f.qpos_t_s for f in follows if len(f.qpos_frames)]
+        written_video = render_video(
+            sim.model,
+            np.concatenate(frames),
+            video_path,
+            fps=VIDEO_FPS,
+            t_s=np.concatenate(times),
+            markers_m=np.array(cfg.campaign.goal_m)[None, :],
+        )
+    return ExecuteOutputs(summary, mcap_path, summary_path, written_video)

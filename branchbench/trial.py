@@ -121,7 +121,16 @@ class _Totals:
         self.slipped |= res.slipped
 
 
-def _log_plan(log: TrialLog | None, t_s: float, plan: Plan, k: int) -> None:
+@dataclass(frozen=True)
+class _Waypoints:
+    """Waypoints given from outside (a plan file) in place of a first plan."""
+
+    p_grasp_in_base: np.ndarray
+    quat_xyzw: np.ndarray
+    wall_time_s: float = 0.0
+
+
+def _log_plan(log: TrialLog | None, t_s: float, plan: Plan | _Waypoints, k: int) -> None:
     if log is None:
         return
     log.write_path(PLAN_TOPIC, t_s, plan.p_grasp_in_base, plan.quat_xyzw, BASE_FRAME)
@@ -139,10 +148,37 @@ def run_trial(
 
     Never raises for trial-level failures: a solver or simulation failure becomes outcome ``error``.
     """
+    return run_trial_detailed(cfg, spec, sim, planner, log)[0]
+
+
+def run_trial_detailed(
+    cfg: ExperimentConfig,
+    spec: TrialSpec,
+    sim: Simulation,
+    planner: Planner,
+    log: TrialLog | None = None,
+    *,
+    start_in_base: np.ndarray | None = None,
+    first_waypoints: tuple[np.ndarray, np.ndarray] | None = None,
+    record_qpos_hz: float | None = None,
+) -> tuple[TrialResult, list[FollowResult]]:
+    """:func:`run_trial`, also returning every :class:`FollowResult` (traces, video frames).
+
+    Args:
+        start_in_base: Start of the grasp point (3,) [m]; default ``campaign.starts_m[spec.start - 1]``.
+        first_waypoints: (p (n, 3), quat (n, 4)) to follow first instead of planning (a plan file);
+            replans, when the variant replans, come from ``planner``.
+        record_qpos_hz: Store qpos snapshots at this rate in each FollowResult (for video).
+    """
     cpu0 = time.process_time()
     _, sensor_rng, plan_rng = trial_streams(spec)
     c = cfg.campaign
-    start = np.array(c.starts_m[spec.start - 1], dtype=float)
+    start = (
+        np.array(c.starts_m[spec.start - 1], dtype=float)
+        if start_in_base is None
+        else np.asarray(start_in_base, dtype=float)
+    )
+    follows: list[FollowResult] = []
     goal = np.array(c.goal_m, dtype=float)
     R = cfg.planner.goal_radius_m
     totals = _Totals(np.zeros(3), path=[start[None]])
@@ -154,10 +190,15 @@ def run_trial(
         if log is not None:
             log.write_event(t0, "settled")
         failed: list[np.ndarray] = []
-        try:
-            plan = planner.plan(state.p_grasp_in_base, state.quat_xyzw, plan_rng)
-        except NoPlanError as err:
-            plan, outcome, reason = None, "no-plan", str(err)
+        plan: Plan | _Waypoints | None
+        if first_waypoints is not None:
+            p_way, q_way = first_waypoints
+            plan = _Waypoints(np.asarray(p_way, dtype=float), np.asarray(q_way, dtype=float))
+        else:
+            try:
+                plan = planner.plan(state.p_grasp_in_base, state.quat_xyzw, plan_rng)
+            except NoPlanError as err:
+                plan, outcome, reason = None, "no-plan", str(err)
         if plan is not None:
             planning_s += plan.wall_time_s
             _log_plan(log, sim.time_s, plan, 0)
@@ -174,7 +215,9 @@ def run_trial(
                 force_stop_from_n=stop_from,
                 time_limit_s=remaining,
                 log=log,
+                record_qpos_hz=record_qpos_hz,
             )
+            follows.append(res)
             totals.add(res)
             if res.status == "done":  # the plan was followed to its end; judge where the grasp point is
                 held = sim.grasp_on
@@ -217,7 +260,7 @@ def run_trial(
             log.write_event(t_end, event_failure(reason or outcome))
         log.write_event(t_end, event_outcome(outcome))
     path = np.concatenate([p for p in totals.path if len(p)]) if totals.path else start[None]
-    return TrialResult(
+    result = TrialResult(
         variant=spec.variant,
         start=spec.start,
         trial=spec.trial,
@@ -243,6 +286,7 @@ def run_trial(
         slip=bool(totals.slipped),
         youngs_modulus_pa=float(cfg.branch.youngs_modulus_pa),
     )
+    return result, follows
 
 
 @dataclass(frozen=True)

@@ -51,8 +51,7 @@ def test_safety_map_writes_outputs(tmp_path: Path) -> None:
     out = tmp_path / "sm"
     cache = tmp_path / "cache"
     cfg = tmp_path / "c.toml"
-    smoke = Path("configs/smoke.toml").read_text()
-    cfg.write_text(smoke.replace("[model]\n", f"[model]\ncache_dir = '{cache}'\n"))
+    cfg.write_text(f'extends = "{Path("configs/smoke.toml").resolve()}"\n[model]\ncache_dir = "{cache}"\n')
     res = runner.invoke(
         app, ["safety-map", "--config", str(cfg), "--samples", "30", "--seed", "3", "--out", str(out)]
     )
