@@ -446,6 +446,7 @@ class Planner:
         *,
         failed_paths: Sequence[np.ndarray] = (),
         refine_iterations: int | None = None,
+        finish_at_goal_center: bool | None = None,
     ) -> Plan:
         """Plan from a start to the goal region.
 
@@ -456,6 +457,7 @@ class Planner:
             failed_paths: Earlier paths (each (m, 3) [m]) whose neighbourhood is penalised (Eq. 8). Used
                 by every variant when given; :meth:`replan` is the force-aware entry point.
             refine_iterations: Overrides ``refine_iterations`` of the config.
+            finish_at_goal_center: Overrides ``finish_at_goal_center`` of the config.
 
         Returns:
             The plan.
@@ -474,7 +476,8 @@ class Planner:
         while s.parent[path[-1]] >= 0:
             path.append(int(s.parent[path[-1]]))
         nodes = s.nodes[path[::-1]]  # (k, 3) [m]
-        if self.cfg.finish_at_goal_center and self._can_finish_at_centre(nodes[-1]):
+        finish = self.cfg.finish_at_goal_center if finish_at_goal_center is None else finish_at_goal_center
+        if finish and self._can_finish_at_centre(nodes[-1]):
             nodes = np.vstack([nodes, self.goal_in_base])  # not a tree node: the tree cost is unchanged
         wps = _resample(nodes, self.cfg.waypoint_spacing_m)
         quats = slerp_along_path(wps, q_start, self.quat_goal_xyzw)
@@ -528,6 +531,9 @@ class Planner:
             rng,
             failed_paths=failed_paths,
             refine_iterations=self.cfg.replan_refine_iterations,
+            # A replan may end anywhere in the goal region (paper IV-D): the centre may be where the
+            # force is too high.
+            finish_at_goal_center=False,
         )
 
     # ------------------------------------------------------------------ the search

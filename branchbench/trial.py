@@ -23,6 +23,7 @@ from branchbench.config import ExperimentConfig
 from branchbench.errors import BranchbenchError, NoPlanError
 from branchbench.log import PLAN_TOPIC, TrialLog, event_failure, event_outcome, event_plan, event_replan
 from branchbench.planner import Plan, Planner
+from branchbench.sensing import exceeds_threshold
 from branchbench.simulation import BASE_FRAME, FollowResult, Simulation
 
 OUTCOMES = ("success", "slip", "timeout", "no-plan", "stuck", "missed", "replan-limit", "error")
@@ -119,6 +120,11 @@ class _Totals:
         assert self.path is not None
         self.path.append(res.executed_path_in_base)
         self.slipped |= res.slipped
+
+
+def _force_level(force_n: np.ndarray, mode: str) -> float:
+    """The quantity the force test compares with the bound: max |F_i| (per axis) or |F| (norm) [N]."""
+    return float(np.abs(force_n).max() if mode == "per_axis" else np.linalg.norm(force_n))
 
 
 @dataclass(frozen=True)
@@ -241,7 +247,15 @@ def run_trial_detailed(
                 outcome, reason = "replan-limit", f"more than {c.max_replans} replans"
                 break
             failed.append(np.asarray(plan.p_grasp_in_base))
-            stop_from = float(np.abs(res.force_n[-1]).max()) + cfg.sensing.rearm_margin_n
+            # The disarmed bound is fixed per episode above the bound (from the first stop after the force was
+            # last under it), so consecutive stops cannot ratchet it upwards.
+            rearmed = stop_from is None or bool(
+                np.any(~exceeds_threshold(res.force_n, cfg.sensing.threshold_n, cfg.sensing.threshold_mode))
+            )
+            if rearmed:
+                stop_from = (
+                    _force_level(res.force_n[-1], cfg.sensing.threshold_mode) + cfg.sensing.rearm_margin_n
+                )
             try:
                 plan = planner.replan(_State(res.p_grasp_in_base, res.quat_xyzw), failed, plan_rng)
             except NoPlanError as err:
