@@ -242,10 +242,10 @@ def run_trial_detailed(
                     outcome = "stuck"  # a waypoint time-out, not the trial's time limit
                 break
             # Force-aware replanning from the current state, away from every failed path.
-            replans += 1
-            if replans > c.max_replans:
-                outcome, reason = "replan-limit", f"more than {c.max_replans} replans"
+            if replans >= c.max_replans:
+                outcome, reason = "replan-limit", f"force bound passed again after {c.max_replans} replans"
                 break
+            replans += 1
             failed.append(np.asarray(plan.p_grasp_in_base))
             # The disarmed bound is fixed per episode above the bound (from the first stop after the force was
             # last under it), so consecutive stops cannot ratchet it upwards.

@@ -19,10 +19,10 @@ from branchbench.trial import TrialSpec, run_trial_detailed, trial_seed, trial_s
 
 @pytest.fixture(scope="module")
 def low_bound_cfg(tmp_path_factory: pytest.TempPathFactory) -> ExperimentConfig:
-    """Smoke config with a 15 N bound: every start's path passes it, so replanning has work to do."""
+    """Smoke config with a 25 N bound: the smoke starts' paths pass it, so replanning has work to do."""
     cfg = load_config("configs/smoke.toml")
     cache = tmp_path_factory.mktemp("cache")
-    return with_overrides(cfg, {"sensing.threshold_n": 15.0, "model.cache_dir": str(cache)})
+    return with_overrides(cfg, {"sensing.threshold_n": 25.0, "model.cache_dir": str(cache)})
 
 
 def _parts(cfg: ExperimentConfig) -> tuple[Simulation, Planner]:
@@ -74,7 +74,7 @@ def test_streams_are_paired_across_variants() -> None:
 def test_execute_replan_cli(low_bound_cfg: ExperimentConfig, tmp_path: Path) -> None:
     cfg_file = tmp_path / "c.toml"
     cfg_file.write_text(
-        f'extends = "{Path("configs/smoke.toml").resolve()}"\n[sensing]\nthreshold_n = 15.0\n'
+        f'extends = "{Path("configs/smoke.toml").resolve()}"\n[sensing]\nthreshold_n = 25.0\n'
         f'[model]\ncache_dir = "{low_bound_cfg.model.cache_dir}"\n'
     )
     runner = CliRunner()
