@@ -40,6 +40,21 @@ def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def _start_and_seed(
+    cfg: ExperimentConfig, plan: PlanFile, out_dir: Path, start_index: int | None, seed: int | None
+) -> tuple[np.ndarray, int]:
+    """Validate ``--start``, create ``out_dir``; the start point (3,) [m] and the seed to use."""
+    starts = cfg.campaign.starts_m
+    if start_index is not None and not 1 <= start_index <= len(starts):
+        raise ConfigError(f"--start {start_index}: valid starts are 1..{len(starts)} (campaign.starts_m)")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputFileError(f"{out_dir}: cannot create output directory: {err}") from None
+    start = np.array(starts[start_index - 1]) if start_index else np.array(plan.p_grasp_in_base[0])
+    return start, cfg.campaign.seed if seed is None else seed
+
+
 def execute_plan(
     cfg: ExperimentConfig,
     plan: PlanFile,
@@ -69,17 +84,9 @@ def execute_plan(
     from branchbench import log as mlog
     from branchbench.simulation import Simulation
 
-    starts = cfg.campaign.starts_m
-    if start_index is not None and not 1 <= start_index <= len(starts):
-        raise ConfigError(f"--start {start_index}: valid starts are 1..{len(starts)} (campaign.starts_m)")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputFileError(f"{out_dir}: cannot create output directory: {err}") from None
-    seed = cfg.campaign.seed if seed is None else seed
+    start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed)
     goal = np.array(cfg.campaign.goal_m)
     radius = cfg.planner.goal_radius_m
-    start = np.array(starts[start_index - 1]) if start_index else plan.p_grasp_in_base[0]
     wall0 = time.perf_counter()
     sim = Simulation.build(cfg, np.random.default_rng(seed))
     st = sim.reset_to_start(start, plan.quat_xyzw[0])
@@ -180,15 +187,7 @@ def execute_closed_loop(
     from branchbench.simulation import Simulation
     from branchbench.trial import TrialSpec, run_trial_detailed
 
-    starts = cfg.campaign.starts_m
-    if start_index is not None and not 1 <= start_index <= len(starts):
-        raise ConfigError(f"--start {start_index}: valid starts are 1..{len(starts)} (campaign.starts_m)")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputFileError(f"{out_dir}: cannot create output directory: {err}") from None
-    seed = cfg.campaign.seed if seed is None else seed
-    start = np.array(starts[start_index - 1]) if start_index else plan.p_grasp_in_base[0]
+    start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed)
     wall0 = time.perf_counter()
     smap = load_or_build_safety_map(
         cfg.model, cfg.branch.grasp_arc_length_m, np.array(cfg.scene.branch_base_in_base_m)
