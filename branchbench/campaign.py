@@ -99,6 +99,8 @@ def prepare_run_dir(cfg: ExperimentConfig, out_dir: Path, fresh: bool) -> None:
     if not os.access(out_dir, os.W_OK):
         raise BranchbenchError(f"{out_dir}: output directory is not writable")
     run = out_dir / RUN_JSON
+    for part in (out_dir / MCAP_DIR).glob("*.mcap.part"):  # trials cut short by a crash: rerun below
+        part.unlink(missing_ok=True)
     if fresh:
         for p in [out_dir / TRIALS_CSV, run, *(out_dir / MCAP_DIR).glob("*.mcap*")]:
             p.unlink(missing_ok=True)

@@ -175,3 +175,38 @@ def test_cli_run_trials_and_bad_flags(tmp_module: Path) -> None:
         res = runner.invoke(app, [*base, *bad])
         assert res.exit_code == 2, (bad, res.output)
         assert "branchbench: error:" in res.output
+
+
+def test_ctrl_c_stops_within_seconds_and_keeps_finished_trials(tmp_module: Path) -> None:
+    out = tmp_module / "interrupted"
+    cfg_file = tmp_module / "smoke_ctrlc.toml"
+    cfg_file.write_text(f'extends = "{SMOKE.resolve()}"\n[model]\ncache_dir = "{tmp_module / "cache"}"\n')
+    cmd = [sys.executable, "-m", "branchbench", "run-trials", "--config", str(cfg_file), "--out", str(out)]
+
+    def default_sigint() -> None:  # a terminal's foreground job: SIGINT not ignored, own process group
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.setsid()
+
+    proc = subprocess.Popen(
+        [*cmd, "--workers", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=default_sigint,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and not (
+        (out / TRIALS_CSV).is_file() and len(pd.read_csv(out / TRIALS_CSV)) >= 2
+    ):
+        time.sleep(0.1)
+    t0 = time.time()
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends: the whole foreground group
+    output, _ = proc.communicate(timeout=60)
+    assert time.time() - t0 < 10.0  # "stops within a few seconds"
+    assert proc.returncode == 130 and "interrupted" in output
+    kept = pd.read_csv(out / TRIALS_CSV)
+    assert 2 <= len(kept) < 12
+    done = subprocess.run([*cmd, "--workers", "1"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert not list((out / "mcap").glob("*.part"))  # trials cut short are removed and rerun
+    assert len(pd.read_csv(out / TRIALS_CSV)) == 12
