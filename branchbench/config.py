@@ -176,6 +176,12 @@ class PlannerConfig(_Section):
         description="refine_iterations for force-aware replans (omit: refine_iterations). The penalty "
         "acts through choose-parent and rewiring, so refining lets it move the new path further away.",
     )
+    goal_margin_m: float = Field(
+        0.005,
+        ge=0,
+        description="The search accepts goal nodes within goal_radius_m - goal_margin_m [m], so that the "
+        "servo's final tolerance cannot carry the grasp point out of the goal region.",
+    )
     finish_at_goal_center: bool = Field(
         True,
         description="Append the goal centre to the path when the straight segment from the first node in the "
@@ -192,6 +198,8 @@ class PlannerConfig(_Section):
     def _check(self) -> PlannerConfig:
         if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m, strict=True)):
             raise ValueError("workspace_min_m must be below workspace_max_m on every axis")
+        if self.goal_margin_m >= self.goal_radius_m:
+            raise ValueError("goal_margin_m must be smaller than goal_radius_m")
         if self.edge_resolution_m > self.step_m:
             raise ValueError("edge_resolution_m must not exceed step_m")
         return self

@@ -328,6 +328,9 @@ class Planner:
 
     def _zones(self, p: np.ndarray) -> np.ndarray:
         assert self.safety_map is not None
+        zones_only = getattr(self.safety_map, "zones_of", None)  # skips the force interpolation
+        if zones_only is not None:
+            return np.asarray(zones_only(p))
         zones, _ = self.safety_map.zone_of(p)
         return np.asarray(zones)
 
@@ -546,7 +549,7 @@ class Planner:
         step, r = cfg.step_m, cfg.neighbour_radius_m
         r2 = r * r
         gx, gy, gz = (float(v) for v in self.goal_in_base)
-        goal_r2 = cfg.goal_radius_m**2
+        goal_r2 = (cfg.goal_radius_m - cfg.goal_margin_m) ** 2  # margin: the servo's final tolerance
         max_it = cfg.max_iterations
         max_time = cfg.max_time_s
         refine_time = cfg.refine_time_s

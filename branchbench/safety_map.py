@@ -270,6 +270,17 @@ class SafetyMap:
         force = np.column_stack([f[:, 0:1] * e_r, f[:, 1]])
         return zones, force
 
+    def zones_of(self, points_in_base: np.ndarray) -> np.ndarray:
+        """(n,) int8 zone codes only: :meth:`zone_of` without the force interpolation (the planner's path)."""
+        d = np.asarray(points_in_base, dtype=float).reshape(-1, 3) - self.base_in_base_m
+        L = self.length_m
+        rh = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) / L
+        zh = d[:, 2] / L
+        i, j = self.dense.nearest_index(rh, zh)
+        zones = self.dense.zones[i, j]
+        zones[rh * rh + zh * zh > 1.0] = Zone.RISKY
+        return zones
+
     def _bilinear_force(self, rh: np.ndarray, zh: np.ndarray) -> np.ndarray:
         fr = np.clip(rh, 0.0, 1.0) * self._nr1
         fz = np.clip((zh + 1.0) * 0.5, 0.0, 1.0) * self._nz1

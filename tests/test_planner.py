@@ -97,7 +97,8 @@ def test_baseline_stays_in_box_and_reaches_goal(cfg: ExperimentConfig, planners:
             # less the final segment to the goal centre when one was appended (not a tree edge).
             nodes = plan.path_nodes_in_base
             extra = 0.0
-            if np.array_equal(nodes[-1], plan.goal_in_base) and len(nodes) > 1:
+            appended = len(nodes) > 1 and np.linalg.norm(nodes[-2] - plan.goal_in_base) <= plan.goal_radius_m
+            if np.array_equal(nodes[-1], plan.goal_in_base) and appended:
                 extra = float(np.linalg.norm(nodes[-1] - nodes[-2]))
             assert plan.cost == pytest.approx(plan.length_m - extra, abs=1e-9)
 

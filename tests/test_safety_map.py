@@ -138,3 +138,9 @@ def test_single_point_path_equals_batch_path(dense) -> None:  # noqa: ANN001
         z1, f1 = smap.zone_of(p)
         assert z1[0] == z
         assert np.allclose(f1[0], f, equal_nan=True, atol=1e-12)
+
+
+def test_zones_only_lookup_equals_zone_of(dense) -> None:  # noqa: ANN001
+    smap = SafetyMap(dense, np.array([0.3, 0.2, -0.3]), 1.0)
+    pts = np.array([0.3, 0.2, -0.3]) + np.random.default_rng(5).uniform(-1.1, 1.1, size=(5000, 3))
+    assert np.array_equal(smap.zones_of(pts), smap.zone_of(pts)[0])
