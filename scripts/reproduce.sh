@@ -3,6 +3,8 @@
 #   1. safety map (paper Fig. 4 / Fig. 2a)      -> results/safety-map/
 #   2. campaign: 3 variants x 5 starts x 10     -> results/paper/trials.csv, run.json, mcap/
 #   3. report (Table I, Fig. 3, Fig. 5b, claims) -> results/paper/report/
+#   4. the same campaign and report with a stiffer branch (configs/stiff.toml) -> results/stiff/
+#      (skip with STIFF=0)
 # Creates .venv when absent. CONFIG=... to use another config; RESUME=1 to resume an interrupted
 # campaign instead of starting it afresh; WORKERS=N to set the worker count (default: all cores).
 set -euo pipefail
@@ -22,5 +24,11 @@ start=$(date +%s)
 $BB safety-map --config "$CONFIG"
 $BB run-trials --config "$CONFIG" $MODE ${WORKERS:+--workers "$WORKERS"}
 $BB report "$OUT"
+if [ "${STIFF:-1}" = "1" ] && [ "$CONFIG" = "configs/paper.toml" ]; then
+  $BB run-trials --config configs/stiff.toml $MODE ${WORKERS:+--workers "$WORKERS"}
+  $BB report results/stiff
+fi
 echo "done in $(( $(date +%s) - start )) s"
 echo "safety map: results/safety-map/   campaign: $OUT/ (trials.csv, run.json, mcap/)   report: $OUT/report/"
+[ "${STIFF:-1}" = "1" ] && [ "$CONFIG" = "configs/paper.toml" ] && echo "stiffer branch: results/stiff/report/"
+exit 0

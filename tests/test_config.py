@@ -106,3 +106,10 @@ def test_smoke_extends_paper() -> None:
     paper, smoke = load_config(PAPER), load_config("configs/smoke.toml")
     assert smoke.branch.youngs_modulus_pa == paper.branch.youngs_modulus_pa
     assert smoke.campaign.goal_m == paper.campaign.goal_m
+
+
+def test_stiff_variation_extends_paper() -> None:
+    paper, stiff = load_config(PAPER), load_config("configs/stiff.toml")
+    assert stiff.branch.youngs_modulus_pa > paper.branch.youngs_modulus_pa
+    assert stiff.campaign.starts_m == paper.campaign.starts_m and stiff.campaign.youngs_modulus_jitter > 0
+    assert str(stiff.campaign.out_dir) != str(paper.campaign.out_dir)
