@@ -271,7 +271,7 @@ def run_campaign(
 
     workers = workers or os.cpu_count() or 1
     if todo:
-        _worker_context(cfg) if workers == 1 or executor == "serial" else _prebuild_cache(cfg)
+        _prebuild_cache(cfg)  # build the dense map once here; workers only read the cache
         if executor == "dask":
             _run_dask(cfg, out_dir, todo, workers, address, record)
         elif workers == 1:

@@ -14,7 +14,7 @@ progress), ``missed`` (the plan ended outside the goal region), ``replan-limit``
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -107,19 +107,26 @@ class TrialResult:
 
 @dataclass
 class _Totals:
-    peak: np.ndarray
+    """Running totals over the follow() calls of one trial."""
+
+    start: np.ndarray  # (3,) [m]
+    peak: np.ndarray = field(default_factory=lambda: np.zeros(3))
     peak_norm: float = 0.0
     above_s: float = 0.0
-    path: list[np.ndarray] | None = None
+    paths: list[np.ndarray] = field(default_factory=list)
     slipped: bool = False
 
     def add(self, res: FollowResult) -> None:
         self.peak = np.maximum(self.peak, res.peak_force_n)
         self.peak_norm = max(self.peak_norm, res.peak_force_norm_n)
         self.above_s += res.time_above_threshold_s
-        assert self.path is not None
-        self.path.append(res.executed_path_in_base)
+        self.paths.append(res.executed_path_in_base)
         self.slipped |= res.slipped
+
+    def path_length_m(self) -> float:
+        """Length of the executed grasp-point path, from the start [m]."""
+        path = np.concatenate([self.start[None], *(p for p in self.paths if len(p))])
+        return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
 
 
 def _force_level(force_n: np.ndarray, mode: str) -> float:
@@ -187,7 +194,7 @@ def run_trial_detailed(
     follows: list[FollowResult] = []
     goal = np.array(c.goal_m, dtype=float)
     R = cfg.planner.goal_radius_m
-    totals = _Totals(np.zeros(3), path=[start[None]])
+    totals = _Totals(start)
     outcome, reason, replans, planning_s = "error", "", 0, 0.0
     t0 = 0.0
     try:
@@ -273,7 +280,6 @@ def run_trial_detailed(
         if outcome != "success":
             log.write_event(t_end, event_failure(reason or outcome))
         log.write_event(t_end, event_outcome(outcome))
-    path = np.concatenate([p for p in totals.path if len(p)]) if totals.path else start[None]
     result = TrialResult(
         variant=spec.variant,
         start=spec.start,
@@ -287,7 +293,7 @@ def run_trial_detailed(
         reason=reason,
         goal_offset_m=float(np.linalg.norm(p_end - goal)),
         euclidean_distance_m=float(np.linalg.norm(start - goal)),
-        path_length_m=float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()),
+        path_length_m=totals.path_length_m(),
         trial_time_s=float(t_end - t0),
         compute_time_s=time.process_time() - cpu0,
         planning_time_s=planning_s,
