@@ -15,15 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from branchbench import log
+from branchbench.kinematics import ARM_JOINTS
 
-JOINTS = [
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-]
+JOINTS = list(ARM_JOINTS)
 
 
 def main() -> None:

@@ -20,15 +20,9 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from branchbench import log
 from branchbench.errors import InputFileError
+from branchbench.kinematics import ARM_JOINTS
 
-JOINTS = [
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-]
+JOINTS = list(ARM_JOINTS)
 
 
 @pytest.fixture(scope="module")

@@ -15,19 +15,13 @@ from branchbench import log, paper_data
 from branchbench.cli import app
 from branchbench.config import ExperimentConfig
 from branchbench.errors import InputFileError
+from branchbench.kinematics import ARM_JOINTS
 from branchbench.report import TRIAL_COLUMNS, build_report, load_context, trial_row_from_log
 from branchbench.report_tables import check_claims, table_i, table_markdown, wilson_interval
 
 GOAL = np.array(paper_data.PAPER_GOAL_M)
 Q_DOWN = np.array([0.0, 0.70710678, 0.0, 0.70710678])
-UR5_JOINTS = [
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-]
+UR5_JOINTS = list(ARM_JOINTS)
 
 
 def _force_trace(variant: str, t: np.ndarray, slip_t: float) -> tuple[np.ndarray, list[float]]:
