@@ -27,20 +27,28 @@ def package_versions() -> dict[str, str]:
 
 
 def git_revision(path: Path | None = None) -> str:
-    """``git describe --always --dirty`` of the source tree, or 'unknown' outside a checkout."""
+    """Short commit of the source tree, with ``-dirty`` when tracked files outside ``results/`` differ.
+
+    Generated outputs under ``results/`` (which a reproduction overwrites) do not count as changes to
+    the code that made them. 'unknown' outside a checkout.
+    """
     here = path or Path(__file__).resolve().parent
-    try:
-        res = subprocess.run(
-            ["git", "describe", "--always", "--dirty"],
-            cwd=here,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
+
+    def git(*args: str) -> str | None:
+        try:
+            res = subprocess.run(
+                ["git", *args], cwd=here, capture_output=True, text=True, timeout=5, check=False
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return res.stdout.strip() if res.returncode == 0 else None
+
+    rev = git("rev-parse", "--short", "HEAD")
+    if not rev:
         return "unknown"
-    return res.stdout.strip() or "unknown"
+    top = git("rev-parse", "--show-toplevel")
+    status = git("-C", top or ".", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!results")
+    return f"{rev}-dirty" if status else rev
 
 
 def machine() -> dict[str, Any]:
