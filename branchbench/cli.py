@@ -111,189 +111,6 @@ def safety_map_cmd(
             typer.echo(f"wrote {p}")
 
 
-@app.command("execute")
-def execute_cmd(
-    plan: Annotated[Path, typer.Option("--plan", help="Waypoint JSON (grasp point + gripper quaternion).")],
-    config: ConfigOpt = DEFAULT_CONFIG,
-    start: Annotated[
-        int | None,
-        typer.Option("--start", help="Start at campaign.starts_m[i] (1-based). Default: plan's first point."),
-    ] = None,
-    out: Annotated[
-        Path, typer.Option("--out", help="Output directory for trial.mcap and summary.json.")
-    ] = Path("results/execute"),
-    seed: SeedOpt = None,
-    video: Annotated[
-        Path | None, typer.Option("--video", help="Also render the run offscreen to this .gif or .mp4.")
-    ] = None,
-    replan: Annotated[
-        bool,
-        typer.Option(
-            "--replan/--open-loop",
-            help="--replan: one closed-loop force-aware trial (replan when the force passes "
-            "sensing.threshold_n). Default: open loop.",
-        ),
-    ] = False,
-) -> None:
-    """Follow a plan in the MuJoCo UR5 + branch scene: open loop, or closed loop with --replan.
-
-    Settles at the start (rod in the model's shape, grasp on, sensor tared), follows the waypoints and stops
-    at the end, on slip or at campaign.time_limit_s. Writes OUT/trial.mcap (ROS 2 messages) and
-    OUT/summary.json (outcome, goal offset, peak force per axis and norm, slip, sim and wall time, steps).
-    """
-    from branchbench.execute import execute_closed_loop, execute_plan
-    from branchbench.plan_file import load_plan
-
-    with user_errors():
-        cfg = load(config)
-        pf = load_plan(plan)
-        run = execute_closed_loop if replan else execute_plan
-        outputs = run(cfg, pf, out, start_index=start, seed=seed, video_path=video, plan_path=plan)
-        s = outputs.summary
-        typer.echo(
-            f"{s['outcome']}: goal offset {s['goal_offset_m']:.3f} m, "
-            f"peak |F| {s['peak_force_norm_n']:.1f} N "
-            f"(axes {', '.join(f'{f:.1f}' for f in s['peak_force_n'])} N), slip {s['slip']}, "
-            f"{s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s"
-            + (f", {s['replans']} replans" if "replans" in s else "")
-        )
-        for p in (outputs.mcap_path, outputs.summary_path, outputs.video_path):
-            if p is not None:
-                typer.echo(f"wrote {p}")
-
-
-@app.command("report")
-def report_cmd(
-    run_dir: Annotated[
-        Path, typer.Argument(help="Run directory: trials.csv, run.json, mcap/*.mcap (or MCAP bags only).")
-    ] = Path("results/paper"),
-    out: Annotated[Path | None, typer.Option("--out", help="Report directory [default: DIR/report].")] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            "--config", "-c", help="Config for goal, force bound and slip force when DIR has no run.json."
-        ),
-    ] = None,
-    variant: Annotated[
-        str, typer.Option("--variant", help="Variant label for bags that name none (e.g. force-aware).")
-    ] = "unknown",
-) -> None:
-    """Write Table I (table.md/.csv/.tex, beside the paper's values), forces.png, peak_force.png,
-    replanned_paths.png, paths.png and summary.md (the paper's claims checked against the run).
-
-    Works on a run-trials directory or on a directory of ROS 2 MCAP bags from a real robot (see README).
-    """
-    from branchbench.report import build_report
-
-    with user_errors():
-        cfg = load(config) if config is not None else None
-        result = build_report(run_dir, out, config=cfg, default_variant=variant)
-        typer.echo(f"report of {result.n_trials} trials (from {result.source}) in {result.out_dir}")
-        for note in result.notes:
-            typer.echo(f"note: {note}")
-        for p in result.paths:
-            typer.echo(f"wrote {p}")
-
-
-def _int_list(text: str | None, name: str) -> list[int] | None:
-    if text is None:
-        return None
-    try:
-        return [int(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise ConfigError(f"{name}: expected comma-separated integers, got {text!r}") from None
-
-
-@app.command("run-trials")
-def run_trials_cmd(
-    config: ConfigOpt = DEFAULT_CONFIG,
-    variants: Annotated[
-        str | None,
-        typer.Option(
-            help="Comma-separated planner variants: baseline,informed,force-aware. Default: config."
-        ),
-    ] = None,
-    starts: Annotated[
-        str | None,
-        typer.Option(help="Comma-separated 1-based start indices (campaign.starts_m). Default: all."),
-    ] = None,
-    trials: Annotated[int | None, typer.Option(min=1, help="Trials per start. Default: config (10).")] = None,
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Worker processes. Default: the number of cores.")
-    ] = None,
-    executor: Annotated[
-        str, typer.Option(help="'local' (process pool) or 'dask' (dask.distributed; optional extra).")
-    ] = "local",
-    address: Annotated[
-        str | None,
-        typer.Option(help="Dask scheduler address, e.g. tcp://HOST:8786. Default: a LocalCluster."),
-    ] = None,
-    seed: Annotated[int | None, typer.Option(help="Campaign seed (overrides campaign.seed).")] = None,
-    out: Annotated[
-        Path | None, typer.Option("--out", help="Campaign directory. Default: config (results/paper).")
-    ] = None,
-    resume: Annotated[
-        bool,
-        typer.Option(
-            "--resume/--fresh",
-            help="--resume (default) runs only the trials missing from DIR/trials.csv; --fresh deletes the "
-            "directory's trials, MCAPs and run.json first.",
-        ),
-    ] = True,
-) -> None:
-    """Run every (variant, start, trial) of the campaign: trials.csv, run.json and one MCAP per trial.
-
-    Resumable: re-running the same command after Ctrl-C or a kill finishes only the missing trials. A
-    directory holding a run of another config is refused (use --fresh or another --out).
-    """
-    from branchbench.campaign import run_campaign, trial_specs
-
-    with user_errors():
-        if executor not in ("local", "dask"):
-            raise ConfigError(f"--executor: {executor!r} is not one of: local, dask")
-        cfg = load(config, {"campaign.seed": seed, "campaign.out_dir": out})
-        specs = trial_specs(
-            cfg,
-            variants=[v.strip() for v in variants.split(",")] if variants else None,
-            starts=_int_list(starts, "--starts"),
-            trials=trials,
-        )
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        bar = Progress(
-            TextColumn("trials"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-            TextColumn("{task.fields[succ]}"),
-            console=Console(stderr=True),
-        )
-        with bar:
-            task = bar.add_task("trials", total=len(specs), succ="")
-
-            def progress(done: int, total: int, succ: dict[str, int], done_v: dict[str, int]) -> None:
-                text = "  ".join(f"{v}: {succ.get(v, 0)}/{n} ok" for v, n in sorted(done_v.items()))
-                bar.update(task, completed=done, total=total, succ=text)
-
-            summary = run_campaign(
-                cfg,
-                cfg.campaign.out_dir,
-                specs,
-                workers=workers,
-                executor=executor,
-                address=address,
-                fresh=not resume,
-                progress=progress,
-            )
-        counts = ", ".join(f"{k} {v}" for k, v in summary.outcomes.items() if v)
-        typer.echo(
-            f"{summary.total} trials ({summary.skipped} already done, {summary.ran} run) in "
-            f"{summary.wall_time_s:.1f} s: {counts}"
-        )
-        typer.echo(f"wrote {summary.out_dir / 'trials.csv'} and {summary.out_dir / 'mcap'}/")
-
-
 def _plan_point(
     text: str, what: str, choices: list[tuple[float, float, float]] | None
 ) -> tuple[list[float], int | None]:
@@ -400,6 +217,189 @@ def plan_cmd(
         )
         typer.echo(f"wrote {out}")
         typer.echo(f"wrote {fig_path}")
+
+
+@app.command("execute")
+def execute_cmd(
+    plan: Annotated[Path, typer.Option("--plan", help="Waypoint JSON (grasp point + gripper quaternion).")],
+    config: ConfigOpt = DEFAULT_CONFIG,
+    start: Annotated[
+        int | None,
+        typer.Option("--start", help="Start at campaign.starts_m[i] (1-based). Default: plan's first point."),
+    ] = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="Output directory for trial.mcap and summary.json.")
+    ] = Path("results/execute"),
+    seed: SeedOpt = None,
+    video: Annotated[
+        Path | None, typer.Option("--video", help="Also render the run offscreen to this .gif or .mp4.")
+    ] = None,
+    replan: Annotated[
+        bool,
+        typer.Option(
+            "--replan/--open-loop",
+            help="--replan: one closed-loop force-aware trial (replan when the force passes "
+            "sensing.threshold_n). Default: open loop.",
+        ),
+    ] = False,
+) -> None:
+    """Follow a plan in the MuJoCo UR5 + branch scene: open loop, or closed loop with --replan.
+
+    Settles at the start (rod in the model's shape, grasp on, sensor tared), follows the waypoints and stops
+    at the end, on slip or at campaign.time_limit_s. Writes OUT/trial.mcap (ROS 2 messages) and
+    OUT/summary.json (outcome, goal offset, peak force per axis and norm, slip, sim and wall time, steps).
+    """
+    from branchbench.execute import execute_closed_loop, execute_plan
+    from branchbench.plan_file import load_plan
+
+    with user_errors():
+        cfg = load(config)
+        pf = load_plan(plan)
+        run = execute_closed_loop if replan else execute_plan
+        outputs = run(cfg, pf, out, start_index=start, seed=seed, video_path=video, plan_path=plan)
+        s = outputs.summary
+        typer.echo(
+            f"{s['outcome']}: goal offset {s['goal_offset_m']:.3f} m, "
+            f"peak |F| {s['peak_force_norm_n']:.1f} N "
+            f"(axes {', '.join(f'{f:.1f}' for f in s['peak_force_n'])} N), slip {s['slip']}, "
+            f"{s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s"
+            + (f", {s['replans']} replans" if "replans" in s else "")
+        )
+        for p in (outputs.mcap_path, outputs.summary_path, outputs.video_path):
+            if p is not None:
+                typer.echo(f"wrote {p}")
+
+
+def _int_list(text: str | None, name: str) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        return [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ConfigError(f"{name}: expected comma-separated integers, got {text!r}") from None
+
+
+@app.command("run-trials")
+def run_trials_cmd(
+    config: ConfigOpt = DEFAULT_CONFIG,
+    variants: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated planner variants: baseline,informed,force-aware. Default: config."
+        ),
+    ] = None,
+    starts: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated 1-based start indices (campaign.starts_m). Default: all."),
+    ] = None,
+    trials: Annotated[int | None, typer.Option(min=1, help="Trials per start. Default: config (10).")] = None,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Worker processes. Default: the number of cores.")
+    ] = None,
+    executor: Annotated[
+        str, typer.Option(help="'local' (process pool) or 'dask' (dask.distributed; optional extra).")
+    ] = "local",
+    address: Annotated[
+        str | None,
+        typer.Option(help="Dask scheduler address, e.g. tcp://HOST:8786. Default: a LocalCluster."),
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Campaign seed (overrides campaign.seed).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Campaign directory. Default: config (results/paper).")
+    ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume/--fresh",
+            help="--resume (default) runs only the trials missing from DIR/trials.csv; --fresh deletes the "
+            "directory's trials, MCAPs and run.json first.",
+        ),
+    ] = True,
+) -> None:
+    """Run every (variant, start, trial) of the campaign: trials.csv, run.json and one MCAP per trial.
+
+    Resumable: re-running the same command after Ctrl-C or a kill finishes only the missing trials. A
+    directory holding a run of another config is refused (use --fresh or another --out).
+    """
+    from branchbench.campaign import run_campaign, trial_specs
+
+    with user_errors():
+        if executor not in ("local", "dask"):
+            raise ConfigError(f"--executor: {executor!r} is not one of: local, dask")
+        cfg = load(config, {"campaign.seed": seed, "campaign.out_dir": out})
+        specs = trial_specs(
+            cfg,
+            variants=[v.strip() for v in variants.split(",")] if variants else None,
+            starts=_int_list(starts, "--starts"),
+            trials=trials,
+        )
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(
+            TextColumn("trials"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[succ]}"),
+            console=Console(stderr=True),
+        )
+        with bar:
+            task = bar.add_task("trials", total=len(specs), succ="")
+
+            def progress(done: int, total: int, succ: dict[str, int], done_v: dict[str, int]) -> None:
+                text = "  ".join(f"{v}: {succ.get(v, 0)}/{n} ok" for v, n in sorted(done_v.items()))
+                bar.update(task, completed=done, total=total, succ=text)
+
+            summary = run_campaign(
+                cfg,
+                cfg.campaign.out_dir,
+                specs,
+                workers=workers,
+                executor=executor,
+                address=address,
+                fresh=not resume,
+                progress=progress,
+            )
+        counts = ", ".join(f"{k} {v}" for k, v in summary.outcomes.items() if v)
+        typer.echo(
+            f"{summary.total} trials ({summary.skipped} already done, {summary.ran} run) in "
+            f"{summary.wall_time_s:.1f} s: {counts}"
+        )
+        typer.echo(f"wrote {summary.out_dir / 'trials.csv'} and {summary.out_dir / 'mcap'}/")
+
+
+@app.command("report")
+def report_cmd(
+    run_dir: Annotated[
+        Path, typer.Argument(help="Run directory: trials.csv, run.json, mcap/*.mcap (or MCAP bags only).")
+    ] = Path("results/paper"),
+    out: Annotated[Path | None, typer.Option("--out", help="Report directory [default: DIR/report].")] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config", "-c", help="Config for goal, force bound and slip force when DIR has no run.json."
+        ),
+    ] = None,
+    variant: Annotated[
+        str, typer.Option("--variant", help="Variant label for bags that name none (e.g. force-aware).")
+    ] = "unknown",
+) -> None:
+    """Write Table I (table.md/.csv/.tex, beside the paper's values), forces.png, peak_force.png,
+    replanned_paths.png, paths.png and summary.md (the paper's claims checked against the run).
+
+    Works on a run-trials directory or on a directory of ROS 2 MCAP bags from a real robot (see README).
+    """
+    from branchbench.report import build_report
+
+    with user_errors():
+        cfg = load(config) if config is not None else None
+        result = build_report(run_dir, out, config=cfg, default_variant=variant)
+        typer.echo(f"report of {result.n_trials} trials (from {result.source}) in {result.out_dir}")
+        for note in result.notes:
+            typer.echo(f"note: {note}")
+        for p in result.paths:
+            typer.echo(f"wrote {p}")
 
 
 def main() -> None:
