@@ -249,6 +249,11 @@ class SensingConfig(_Section):
     )
     filter_cutoff_hz: float = Field(20.0, gt=0, description="First-order low-pass cutoff [Hz].")
     rate_hz: float = Field(100.0, gt=0, description="Sensor sample rate [Hz] (FT300: 100 Hz).")
+    tare: bool = Field(
+        True,
+        description="Tare the sensor after the start settle (the real FT300 is biased after grasping). "
+        "Off: readings include the start preload, so the bound tests the absolute load on the branch.",
+    )
     rearm_margin_n: float = Field(
         5.0,
         ge=0,

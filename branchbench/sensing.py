@@ -93,9 +93,10 @@ class ForceSensor:
         return out
 
     def tare(self, wrench_raw: np.ndarray, R_base_sensor: np.ndarray) -> None:
-        """Zero the sensor on the current (noise-free) reading and start the filter there."""
+        """Zero the sensor on the current (noise-free) reading (if ``cfg.tare``); start the filter there."""
         comp = self.compensate(wrench_raw, R_base_sensor)
-        self.bias = comp.copy()
+        # With sensing.tare off the reading keeps the preload: the bound then tests the absolute load.
+        self.bias = comp.copy() if self.cfg.tare else np.zeros(6)
         self.state = comp.copy()
 
     def _next_noise(self) -> np.ndarray:

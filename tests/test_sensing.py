@@ -77,3 +77,13 @@ def test_noise_statistics_and_determinism() -> None:
     # 1 kHz cutoff at 100 Hz sampling: alpha ~ 1, the filter passes the noise; 5000 samples give the std to
     # ~1% (1/sqrt(2n)); allow 5%.
     assert np.std(xa[:, :3]) == pytest.approx(0.3, rel=0.05)
+
+
+def test_without_tare_the_reading_keeps_the_preload() -> None:
+    """sensing.tare = false: the bound then tests the absolute load (5 N preload stays in the reading)."""
+    s = _sensor(noise_std_n=0.0, torque_noise_std_nm=0.0, tare=False)
+    R = np.eye(3)
+    payload = np.concatenate([-(1.2 * G), -np.cross([0, 0, 0.075], 1.2 * G)])
+    preload = payload + np.array([5.0, 0, 0, 0, 0, 0])
+    s.tare(preload, R)
+    assert s.sample(preload, R)[:3] == pytest.approx([5.0, 0.0, 0.0], abs=1e-12)  # exact: no noise
