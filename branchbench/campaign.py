@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from branchbench.atomic import write_bytes
 from branchbench.config import ExperimentConfig, config_from_dict
 from branchbench.errors import BranchbenchError, ConfigError
 from branchbench.provenance import provenance
-from branchbench.report_safety_map import atomic_write_bytes
 from branchbench.trial import OUTCOMES, VARIANT_INDEX, TrialResult, TrialSpec, trial_seed
 
 TRIALS_CSV = "trials.csv"
@@ -86,7 +86,7 @@ def write_rows(out_dir: Path, rows: Iterable[dict[str, Any]]) -> None:
 
     ordered = sorted(rows, key=_sort_key)
     df = pd.DataFrame(ordered, columns=list(TrialResult.__dataclass_fields__))
-    atomic_write_bytes(out_dir / TRIALS_CSV, df.to_csv(index=False, float_format="%.6g").encode())
+    write_bytes(out_dir / TRIALS_CSV, df.to_csv(index=False, float_format="%.6g").encode())
 
 
 def prepare_run_dir(cfg: ExperimentConfig, out_dir: Path, fresh: bool) -> None:
@@ -117,7 +117,7 @@ def prepare_run_dir(cfg: ExperimentConfig, out_dir: Path, fresh: bool) -> None:
             )
     else:
         meta = provenance(cfg, cfg.campaign.seed, campaign_seed=cfg.campaign.seed)
-        atomic_write_bytes(run, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
+        write_bytes(run, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
 
 
 # ------------------------------------------------------------------------------------------- workers

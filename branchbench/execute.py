@@ -8,7 +8,6 @@ the physics and control live in :mod:`branchbench.simulation`.
 from __future__ import annotations
 
 import json
-import os
 import platform
 import time
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from branchbench.atomic import write_text
 from branchbench.config import ExperimentConfig
 from branchbench.errors import ConfigError, InputFileError
 from branchbench.plan_file import PlanFile
@@ -35,9 +35,7 @@ class ExecuteOutputs:
 
 
 def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def _start_and_seed(

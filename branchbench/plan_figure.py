@@ -14,6 +14,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
+from branchbench.atomic import save_figure
 from branchbench.orientation import quat_to_matrix
 from branchbench.planner import Plan
 
@@ -143,5 +144,5 @@ def plan_figure(
     )
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
     return path

@@ -26,14 +26,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from branchbench.atomic import write_text
 from branchbench.errors import InputFileError
 
 KNOWN_FRAMES: tuple[str, ...] = ("base_link",)
@@ -268,19 +267,9 @@ def save_plan(path: str | Path, pf: PlanFile) -> Path:
         ValueError: ``pf.meta`` holds something that is not JSON-serializable or a non-finite float.
     """
     path = Path(path)
-    text = dumps_plan(pf).encode("utf-8")
+    text = dumps_plan(pf)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        write_text(path, text)
     except OSError as err:
         raise InputFileError(f"{path}: cannot write plan file: {err}") from None
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp creates 0600; a plan is an ordinary shareable file
-        with os.fdopen(fd, "wb") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from branchbench import log
+from branchbench.atomic import write_text
 from branchbench.config import ExperimentConfig, config_from_dict
 from branchbench.errors import BranchbenchError, ConfigError, InputFileError
 
@@ -458,7 +459,7 @@ def build_report(
     paths += report_tables.write_tables(table, out)
     if source == "mcap":
         derived = out / "trials_derived.csv"
-        trials.to_csv(derived, index=False, float_format="%.6g")
+        write_text(derived, trials.to_csv(index=False, float_format="%.6g"))
         paths.append(derived)
     try:
         paths += report_figures.write_figures(trials, ctx, out)
@@ -474,6 +475,6 @@ def build_report(
         **ctx.info,
     }
     summary = out / "summary.md"
-    summary.write_text(report_tables.summary_markdown(checks, trials, info, notes), encoding="utf-8")
+    write_text(summary, report_tables.summary_markdown(checks, trials, info, notes))
     paths.append(summary)
     return ReportResult(out, tuple(paths), len(trials), source, tuple(notes))

@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from branchbench import log, paper_data
+from branchbench.atomic import save_figure
 from branchbench.report_tables import ordered_variants
 
 OUTCOME_COLOURS = {
@@ -119,7 +120,7 @@ def forces_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         Line2D([], [], color="0.6", ls="-.", label="replan / slip event"),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8)
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -182,7 +183,7 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("Peak force per trial (box colour: variant; point colour: outcome)", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -224,7 +225,7 @@ def replanned_paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     picked = _pick_replanned(trials)
     if picked is None:
         _placeholder(ax2, "no /plan messages in any log")
-        fig.savefig(path, dpi=DPI)
+        save_figure(fig, path, dpi=DPI)
         return path
     row, rec = picked
     cmap = colormaps["viridis"]
@@ -264,7 +265,7 @@ def replanned_paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         f"{row['outcome']}",
         fontsize=10,
     )
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -311,7 +312,7 @@ def paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=min(8, len(handles)), fontsize=8)
     fig.suptitle("Executed grasp-point paths (base frame)", fontsize=10)
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 

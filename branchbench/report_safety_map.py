@@ -1,18 +1,19 @@
 """Safety-map outputs (paper Fig. 2a and Fig. 4): CSV table, figures, dense map, provenance.
 
-The only place where the safety map meets pandas and matplotlib. Every file is written atomically.
+The only place where the safety map meets pandas and matplotlib. Every file is written atomically
+(:mod:`branchbench.atomic`).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from branchbench.atomic import save_figure, write_bytes
 from branchbench.config import ExperimentConfig
 from branchbench.errors import BranchbenchError
 from branchbench.model import BranchModel
@@ -32,19 +33,6 @@ ZONE_COLOURS = {"safe": "#2ca02c", "caution": "#ff9f1c", "risky": "#d62728"}
 PhaseProgress = Callable[[str, int, int], None]
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same directory and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def sampled_table(sampled: SampledMap):  # noqa: ANN201 (pandas imported lazily)
     """One row per sampled end-point: x, z [m], zone, energy/EI [1/m], force/EI [1/m^2], solve time."""
     import pandas as pd
@@ -61,14 +49,6 @@ def sampled_table(sampled: SampledMap):  # noqa: ANN201 (pandas imported lazily)
             "solve_ms": [s.solve_time_s * 1e3 for s in shapes],
         }
     )
-
-
-def _savefig(fig, path: Path) -> None:  # noqa: ANN001
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def plot_safety_map(sampled: SampledMap, dense: DenseMap, path: Path) -> None:
@@ -109,7 +89,7 @@ def plot_safety_map(sampled: SampledMap, dense: DenseMap, path: Path) -> None:
     ax.set_ylabel("z relative to base [m]")
     ax.set_title(f"Safety map: {len(sampled.shapes)} end-points, L = {L:.2f} m, seed {sampled.seed}")
     ax.legend(loc="lower left", fontsize=8, framealpha=0.9)
-    _savefig(fig, path)
+    save_figure(fig, path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -139,7 +119,7 @@ def plot_branch_shapes(sampled: SampledMap, path: Path, per_zone: int = 5) -> No
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("z [m]")
     fig.suptitle("Minimum bending energy shapes (x: unsolved / out of reach)")
-    _savefig(fig, path)
+    save_figure(fig, path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -176,7 +156,7 @@ def write_safety_map_outputs(
     paths = [out_dir / n for n in ("safety_map.csv", "safety_map.png", "branch_shapes.png")]
     paths += [out_dir / "dense_map.npz", out_dir / "safety_map.json"]
     table = sampled_table(sampled)
-    atomic_write_bytes(paths[0], table.to_csv(index=False, float_format="%.6g").encode())
+    write_bytes(paths[0], table.to_csv(index=False, float_format="%.6g").encode())
     plot_safety_map(sampled, dense, paths[1])
     plot_branch_shapes(sampled, paths[2])
     save_dense_map(dense, paths[3])
@@ -191,5 +171,5 @@ def write_safety_map_outputs(
         dense_map_shape=list(dense.zones.shape),
         median_solve_ms=float(table["solve_ms"].median()),
     )
-    atomic_write_bytes(paths[4], (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
+    write_bytes(paths[4], (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
     return paths

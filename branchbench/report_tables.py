@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from branchbench import paper_data
+from branchbench.atomic import write_text
 from branchbench.paper_data import PAPER_SUCCESSES, PAPER_TABLE_VARIANT, PAPER_TRIALS
 
 WILSON_Z = 1.959963984540054
@@ -294,9 +295,9 @@ def table_latex(table: pd.DataFrame) -> str:
 def write_tables(table: pd.DataFrame, out_dir: Path) -> list[Path]:
     """Write table.md, table.csv and table.tex into ``out_dir``; returns their paths."""
     paths = [out_dir / "table.md", out_dir / "table.csv", out_dir / "table.tex"]
-    paths[0].write_text(table_markdown(table), encoding="utf-8")
-    table.to_csv(paths[1], index=False, float_format="%.6g")
-    paths[2].write_text(table_latex(table), encoding="utf-8")
+    write_text(paths[0], table_markdown(table))
+    write_text(paths[1], table.to_csv(index=False, float_format="%.6g"))
+    write_text(paths[2], table_latex(table))
     return paths
 
 

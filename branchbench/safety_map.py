@@ -14,10 +14,9 @@ the model settings.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
@@ -25,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from branchbench.atomic import write_bytes
 from branchbench.config import ModelConfig
 from branchbench.model import BranchModel, BranchShape
 
@@ -173,20 +173,18 @@ def _cache_path(cfg: ModelConfig) -> Path:
 def save_dense_map(dense: DenseMap, path: Path) -> None:
     """Write ``dense`` to ``path`` atomically (temp file + rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    os.close(fd)
-    with open(tmp, "wb") as fh:
-        np.savez_compressed(
-            fh,
-            r_hat=dense.r_hat,
-            z_hat=dense.z_hat,
-            zones=dense.zones,
-            force_hat=dense.force_hat,
-            energy_hat=dense.energy_hat,
-            coeffs=dense.coeffs,
-            key=np.array(dense.key),
-        )
-    os.replace(tmp, path)
+    buf = io.BytesIO()
+    np.savez_compressed(
+        buf,
+        r_hat=dense.r_hat,
+        z_hat=dense.z_hat,
+        zones=dense.zones,
+        force_hat=dense.force_hat,
+        energy_hat=dense.energy_hat,
+        coeffs=dense.coeffs,
+        key=np.array(dense.key),
+    )
+    write_bytes(path, buf.getvalue())
 
 
 def load_dense_map(path: Path) -> DenseMap:
