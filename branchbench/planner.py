@@ -564,6 +564,7 @@ class Planner:
         xyz[0] = (sx, sy, sz)
         xs, ys, zs = [sx], [sy], [sz]
         cost = [0.0]
+        pen = [0.0]  # each node's own Eq. 8 penalty, included in its cost [1/m]
         parent = [-1]
         children: list[list[int]] = [[]]
 
@@ -695,9 +696,8 @@ class Planner:
             else:
                 k = via.index(min(via))
             i_par = near_idx[k]
-            c_new = via[k]
-            if use_penalty:
-                c_new += penalty(qx, qy, qz)
+            p_new = penalty(qx, qy, qz) if use_penalty else 0.0  # Eq. 8: the node's own, parent-free
+            c_new = via[k] + p_new
 
             if n == cap:
                 cap *= 2
@@ -710,6 +710,7 @@ class Planner:
             ys.append(qy)
             zs.append(qz)
             cost.append(c_new)
+            pen.append(p_new)
             parent.append(i_par)
             children.append([])
             children[i_par].append(new)
@@ -727,12 +728,12 @@ class Planner:
                 for j in range(n):
                     grid.setdefault(key(xs[j], ys[j], zs[j]), []).append(j)
 
-            # Rewire: neighbours that get cheaper through the new node. Penalties are per node and do not
-            # depend on the parent, so only the path part of the cost changes.
+            # Rewire: neighbours that get cheaper through the new node. A node's cost is its path cost plus
+            # its own penalty, which does not depend on the parent: it is kept through a rewire.
             cand = [
-                (j, c_new + dj)
+                (j, c_new + dj + pen[j])
                 for j, dj in zip(near_idx, near_d, strict=True)
-                if j != i_par and c_new + dj < cost[j] - 1e-12
+                if j != i_par and c_new + dj + pen[j] < cost[j] - 1e-12
             ]
             if cand:
                 if check_edges:

@@ -14,7 +14,7 @@ from typing import Literal
 import numpy as np
 
 from branchbench.config import ServoConfig
-from branchbench.kinematics import Kinematics, rotation_error
+from branchbench.kinematics import Kinematics, ToolPose, rotation_error
 
 FollowerStatus = Literal["running", "done", "stuck", "timeout"]
 
@@ -51,10 +51,27 @@ class PoseServo:
         """Start commanding from the measured joints (no jump)."""
         self.q_cmd = np.asarray(q_rad, dtype=float).copy()
 
-    def step(self, q_rad: np.ndarray, p_tool_target: np.ndarray, R_tool_target: np.ndarray) -> ServoOutput:
-        """One tick: joint command towards the tool0 target pose (base frame)."""
+    def errors(
+        self, pose: ToolPose, p_tool_target: np.ndarray, R_tool_target: np.ndarray
+    ) -> tuple[float, float]:
+        """Position [m] and angle [rad] error of ``pose`` to a tool0 target."""
+        e_p = p_tool_target - pose.p_tool_in_base
+        e_r = rotation_error(pose.R_base_tool, R_tool_target)
+        return float(np.linalg.norm(e_p)), float(np.linalg.norm(e_r))
+
+    def step(
+        self,
+        q_rad: np.ndarray,
+        p_tool_target: np.ndarray,
+        R_tool_target: np.ndarray,
+        pose_and_jacobian: tuple[ToolPose, np.ndarray] | None = None,
+    ) -> ServoOutput:
+        """One tick: integrate the joint command towards the tool0 target pose (base frame), once.
+
+        ``pose_and_jacobian`` is ``kinematics.fk_and_jacobian(q_rad)`` when the caller already has it.
+        """
         cfg = self.cfg
-        pose, J = self.kin.fk_and_jacobian(q_rad)
+        pose, J = pose_and_jacobian if pose_and_jacobian is not None else self.kin.fk_and_jacobian(q_rad)
         e_p = p_tool_target - pose.p_tool_in_base
         e_r = rotation_error(pose.R_base_tool, R_tool_target)
         ep_n = float(np.linalg.norm(e_p))
@@ -115,26 +132,26 @@ class WaypointFollower:
         return len(self.p)
 
     def tick(self, t_s: float, q_rad: np.ndarray) -> FollowerStatus:
-        """Advance past reached waypoints, then servo towards the current one."""
+        """Advance past reached waypoints, then servo towards the current one (one integration per tick)."""
         cfg = self.cfg
+        pose_j = self.servo.kin.fk_and_jacobian(q_rad)  # FK once per tick, whatever is passed
         while True:
-            out = self.servo.step(q_rad, self.p[self.index], self.R[self.index])
-            self.last = out
+            ep, er = self.servo.errors(pose_j[0], self.p[self.index], self.R[self.index])
             # Intermediate waypoints are passed within the blending tolerance; the last one is converged to.
             last = self.index == len(self.p) - 1
-            reached = out.position_error_m <= (
-                cfg.final_position_tolerance_m if last else cfg.position_tolerance_m
-            ) and out.angle_error_rad <= (
+            reached = ep <= (cfg.final_position_tolerance_m if last else cfg.position_tolerance_m) and er <= (
                 cfg.final_orientation_tolerance_rad if last else cfg.orientation_tolerance_rad
             )
             if not reached:
                 break
-            if self.index == len(self.p) - 1:
+            if last:
                 return "done"
             self.index += 1
             self._t_wp = t_s
             self._best = np.inf
             self._t_best = t_s
+        out = self.servo.step(q_rad, self.p[self.index], self.R[self.index], pose_j)
+        self.last = out
         # Progress measure: position error plus the orientation error scaled to metres by the tolerances.
         err = (
             out.position_error_m

@@ -364,3 +364,23 @@ def test_plans_finish_at_the_goal_centre_when_feasible(cfg: ExperimentConfig, sm
         assert 0.0 < b.goal_offset_m <= cfg.planner.goal_radius_m
         assert a.cost == b.cost  # the same tree: the extra segment is not a tree edge
         _assert_in_feasible_set(_check_points(a, cfg), cfg, smap)
+
+
+def test_penalised_cost_is_length_plus_node_penalties(cfg: ExperimentConfig, smap: SafetyMap) -> None:
+    """Eq. 8: a node's cost is its path length plus its own penalty, kept through every rewire; so a
+    replan's cost equals its tree-path length plus the penalties of its nodes (root excluded)."""
+    from branchbench.planner import _Penalty
+
+    planner = Planner.from_config(cfg, smap, variant="force-aware")
+    q = _quat(cfg)
+    for seed in range(5):
+        failed = planner.plan(cfg.campaign.starts_m[0], q, np.random.default_rng(100 + seed))
+        state = SimpleNamespace(p_grasp_in_base=np.array(cfg.campaign.starts_m[0]), quat_xyzw=q)
+        replan = planner.replan(state, [failed.p_grasp_in_base], np.random.default_rng(seed))
+        pen = _Penalty([failed.p_grasp_in_base], cfg.planner.penalty_radius_m, cfg.planner.penalty_epsilon_m)
+        nodes = replan.path_nodes_in_base  # replans end at a tree node (no goal-centre segment)
+        length = float(np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum())
+        penalties = sum(pen(*p) for p in nodes[1:])
+        assert penalties > 0  # the replan starts on the failed path: its first nodes are penalised
+        # Sums of the same terms in another order: 1e-9 relative.
+        assert replan.cost == pytest.approx(length + penalties, rel=1e-9)

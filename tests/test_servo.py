@@ -94,3 +94,21 @@ def test_follower_done_and_stuck(kin: Kinematics) -> None:
     assert status == "stuck"
     # Declared after stuck_time_s without progress, at the first tick past it.
     assert k / cfg.rate_hz == pytest.approx(0.5, abs=2 / cfg.rate_hz)
+
+
+def test_follower_integrates_once_per_tick_when_passing_waypoints(kin: Kinematics) -> None:
+    """Waypoints closer than the blending tolerance are passed several per tick, but the command is
+    integrated once: no joint moves more than its speed limit times one control period."""
+    cfg = ServoConfig()
+    servo = PoseServo(kin, cfg)
+    servo.reset(Q0)
+    start = kin.fk(Q0)
+    # 40 waypoints 0.5 mm apart (tolerance 1 cm: ~20 are already reached), then 5 cm further.
+    p = start.p_tool_in_base + np.outer(np.r_[np.linspace(0, 0.02, 40), 0.07], [1.0, 0.0, 0.0])
+    R = np.repeat(start.R_base_tool[None], len(p), axis=0)
+    follower = WaypointFollower(servo, cfg, p, R, 0.0)
+    assert follower.tick(0.0, Q0) == "running"
+    assert follower.index > 1  # several waypoints passed in this one tick
+    qd_max = np.minimum(cfg.max_joint_speed_rad_s, kin.max_speed_rad_s)
+    step = np.abs(servo.q_cmd - Q0)
+    assert np.all(step <= qd_max / cfg.rate_hz + 1e-12)  # one period of the speed limit, round-off only
