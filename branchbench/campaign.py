@@ -110,10 +110,10 @@ def prepare_run_dir(cfg: ExperimentConfig, out_dir: Path, fresh: bool) -> None:
             old_cfg = config_from_dict(old["config"], source=str(run))
         except (OSError, ValueError, KeyError) as err:
             raise BranchbenchError(f"{run}: unreadable run record ({err}); use --fresh") from None
-        if old_cfg.digest() != cfg.digest():
+        if old_cfg.trials_digest() != cfg.trials_digest():
             raise ConfigError(
-                f"{out_dir}: holds a run of a different config (digest {old_cfg.digest()[:12]} vs "
-                f"{cfg.digest()[:12]}); use --fresh to start over or another --out"
+                f"{out_dir}: holds a run of a different config (digest {old_cfg.trials_digest()[:12]} vs "
+                f"{cfg.trials_digest()[:12]}); use --fresh to start over or another --out"
             )
     else:
         meta = provenance(cfg, cfg.campaign.seed, campaign_seed=cfg.campaign.seed)
@@ -126,7 +126,7 @@ _WORKER: dict[str, Any] = {}
 
 def _worker_context(cfg: ExperimentConfig) -> dict[str, Any]:
     """Per-process cache: safety map and planners built once; a simulation per branch stiffness."""
-    digest = cfg.digest()
+    digest = cfg.trials_digest()
     if _WORKER.get("digest") != digest:
         import numpy as np
 

@@ -324,8 +324,20 @@ class ExperimentConfig(_Section):
 
     def digest(self) -> str:
         """SHA-256 of the canonical JSON form; equal configs have equal digests."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()
+        return _sha256(self.to_dict())
+
+    def trials_digest(self) -> str:
+        """Digest of what decides the trials' results: everything but where outputs and caches live and
+        the sampled-map settings. Two configs with equal trials digests give the same trials.csv."""
+        data = self.to_dict()
+        data.pop("safety_map")
+        data["campaign"].pop("out_dir")
+        data["model"].pop("cache_dir")
+        return _sha256(data)
+
+
+def _sha256(data: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def _format_validation_error(source: str, err: ValidationError) -> str:

@@ -18,7 +18,7 @@ import numpy as np
 
 from branchbench.atomic import write_text
 from branchbench.config import ExperimentConfig
-from branchbench.errors import ConfigError, InputFileError
+from branchbench.errors import ConfigError, InputFileError, SimulationError
 from branchbench.plan_file import PlanFile
 
 VIDEO_FPS = 25.0  # frames per simulated second stored for --video
@@ -108,7 +108,7 @@ def execute_plan(
         if res.slipped:
             outcome = "slip"
         elif res.status == "done":
-            outcome = "success" if reached else "missed_goal"
+            outcome = "success" if reached else "missed"
         else:
             outcome = res.status
         if outcome not in ("success",):
@@ -219,6 +219,8 @@ def execute_closed_loop(
         "machine": platform.node(),
     }
     summary["peak_force_n"] = [result.peak_fx_n, result.peak_fy_n, result.peak_fz_n]
+    summary["steps"] = sum(f.steps for f in follows)
+    summary["slip"] = result.slip
     summary_path = out_dir / "summary.json"
     _write_json_atomic(summary_path, summary)
     written_video = None
@@ -227,6 +229,12 @@ def execute_closed_loop(
 
         frames = [f.qpos_frames for f in follows if len(f.qpos_frames)]
         times = [f.qpos_t_s for f in follows if len(f.qpos_frames)]
+        if not frames:
+            raise SimulationError(
+                f"--video: nothing to render, the trial ended before moving "
+                f"({result.outcome}: {result.reason}); "
+                f"{summary_path} and {mcap_path} were written"
+            )
         written_video = render_video(
             sim.model,
             np.concatenate(frames),

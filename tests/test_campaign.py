@@ -210,3 +210,10 @@ def test_ctrl_c_stops_within_seconds_and_keeps_finished_trials(tmp_module: Path)
     assert done.returncode == 0, done.stderr
     assert not list((out / "mcap").glob("*.part"))  # trials cut short are removed and rerun
     assert len(pd.read_csv(out / TRIALS_CSV)) == 12
+
+
+def test_resume_accepts_the_same_run_under_another_spelling(smoke_run: Path, tmp_module: Path) -> None:
+    """Output and cache locations and the sampled-map settings do not change trials: resume is allowed."""
+    cfg = smoke_cfg(tmp_module, **{"campaign.out_dir": str(smoke_run.resolve()), "safety_map.samples": 7})
+    summary = run_campaign(cfg, smoke_run, trial_specs(cfg), workers=1)
+    assert summary.ran == 0 and summary.skipped == 12

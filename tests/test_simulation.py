@@ -177,10 +177,10 @@ def test_execute_command(cfg, tmp_path) -> None:
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "done" and not summary["slip"]
-    assert summary["outcome"] == "missed_goal"  # the plan ends far from the goal
+    assert summary["outcome"] == "missed"  # the plan ends far from the goal
     rec = read_log(out / "trial.mcap")
     assert len(rec.paths) == 1 and len(rec.wrench) > 0
-    assert rec.events.text.iloc[-1] == "outcome: missed_goal"
+    assert rec.events.text.iloc[-1] == "outcome: missed"
     assert (out / "run.gif").stat().st_size > 0
     bad = runner.invoke(
         app, ["execute", "--plan", str(tmp_path / "plan.json"), "--start", "9", "--out", str(out)]
