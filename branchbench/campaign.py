@@ -18,6 +18,7 @@ import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -187,23 +188,26 @@ def _run_one_safe(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict
     except KeyboardInterrupt:
         raise
     except Exception as err:  # noqa: BLE001 (a trial must never take the campaign down)
-        c = cfg.campaign
-        s = c.starts_m[spec.start - 1]
-        return {
-            **dict.fromkeys(TrialResult.__dataclass_fields__, float("nan")),
-            "variant": spec.variant,
-            "start": spec.start,
-            "trial": spec.trial,
-            "seed": spec.seed,
-            "start_x": s[0],
-            "start_y": s[1],
-            "start_z": s[2],
-            "success": False,
-            "outcome": "error",
-            "reason": f"{type(err).__name__}: {err}".replace("\n", " ")[:300],
-            "replans": 0,
-            "slip": False,
-        }
+        return _error_row(cfg, spec, f"{type(err).__name__}: {err}")
+
+
+def _error_row(cfg: ExperimentConfig, spec: TrialSpec, reason: str) -> dict[str, Any]:
+    s = cfg.campaign.starts_m[spec.start - 1]
+    return {
+        **dict.fromkeys(TrialResult.__dataclass_fields__, float("nan")),
+        "variant": spec.variant,
+        "start": spec.start,
+        "trial": spec.trial,
+        "seed": spec.seed,
+        "start_x": s[0],
+        "start_y": s[1],
+        "start_z": s[2],
+        "success": False,
+        "outcome": "error",
+        "reason": reason.replace("\n", " ")[:300],
+        "replans": 0,
+        "slip": False,
+    }
 
 
 def _init_worker() -> None:
@@ -294,6 +298,21 @@ def _prebuild_cache(cfg: ExperimentConfig) -> None:
     load_or_build_dense_map(BranchModel(cfg.model))
 
 
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    import multiprocessing as mp
+
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker
+    )
+
+
+def _kill_pool(pool: ProcessPoolExecutor) -> None:
+    procs = getattr(pool, "_processes", None) or {}  # private, but the only handle on the workers
+    for proc in list(procs.values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
 def _run_pool(
     cfg: ExperimentConfig,
     out_dir: Path,
@@ -301,29 +320,55 @@ def _run_pool(
     workers: int,
     record: Callable[[dict[str, Any]], None],
 ) -> None:
-    import multiprocessing as mp
-
-    pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker
-    )
-    pending: set[Future[dict[str, Any]]] = set()
+    """Process pool. A worker that dies (segfault, OOM kill) breaks the pool: its in-flight trials are then
+    re-run one at a time in a fresh process, so that only the trial that kills its process again becomes
+    an ``error`` row, and the campaign goes on with a new pool."""
     queue = list(todo)
+    while queue:
+        suspects = _run_pool_until_broken(cfg, out_dir, queue, workers, record)
+        for spec in suspects:  # isolate: one trial per fresh process
+            solo = _new_pool(1)
+            try:
+                record(solo.submit(_run_one_safe, cfg, spec, out_dir).result())
+            except BrokenProcessPool:
+                record(
+                    _error_row(cfg, spec, "the worker process died (killed or crashed) running this trial")
+                )
+            finally:
+                _kill_pool(solo)
+
+
+def _run_pool_until_broken(
+    cfg: ExperimentConfig,
+    out_dir: Path,
+    queue: list[TrialSpec],
+    workers: int,
+    record: Callable[[dict[str, Any]], None],
+) -> list[TrialSpec]:
+    """Run ``queue`` (consumed in place) until done or the pool breaks; returns the trials in flight then."""
+    pool = _new_pool(workers)
+    pending: dict[Future[dict[str, Any]], TrialSpec] = {}
     try:
         # Keep at most 2 trials per worker in flight so Ctrl-C has little to cancel.
         while queue or pending:
             while queue and len(pending) < 2 * workers:
-                pending.add(pool.submit(_run_one_safe, cfg, queue.pop(0), out_dir))
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                spec = queue.pop(0)
+                pending[pool.submit(_run_one_safe, cfg, spec, out_dir)] = spec
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
-                record(fut.result())
+                spec = pending.pop(fut)
+                try:
+                    row = fut.result()
+                except BrokenProcessPool:
+                    suspects = [spec, *pending.values()]
+                    _kill_pool(pool)
+                    return suspects
+                record(row)
     except BaseException:
-        for fut in pending:
-            fut.cancel()
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        _kill_pool(pool)
         raise
     pool.shutdown(wait=True)
+    return []
 
 
 def _run_dask(

@@ -217,3 +217,41 @@ def test_resume_accepts_the_same_run_under_another_spelling(smoke_run: Path, tmp
     cfg = smoke_cfg(tmp_module, **{"campaign.out_dir": str(smoke_run.resolve()), "safety_map.samples": 7})
     summary = run_campaign(cfg, smoke_run, trial_specs(cfg), workers=1)
     assert summary.ran == 0 and summary.skipped == 12
+
+
+def _spawned_children() -> list[int]:
+    """PIDs of this process's multiprocessing 'spawn' workers (read from /proc)."""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == os.getpid() and b"spawn_main" in cmd:
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs /proc")
+def test_a_killed_worker_does_not_stop_the_campaign(smoke_run: Path, tmp_module: Path) -> None:
+    """SIGKILL one pool worker mid-campaign (as the OOM killer would): its in-flight trials are re-run in
+    a fresh process and the campaign finishes with the same table as an undisturbed run."""
+    import threading
+
+    cfg = smoke_cfg(tmp_module)
+    out = tmp_module / "worker-killed"
+    result: dict[str, object] = {}
+    thread = threading.Thread(
+        target=lambda: result.update(s=run_campaign(cfg, out, trial_specs(cfg), workers=2)), daemon=True
+    )
+    thread.start()
+    deadline = time.time() + 300
+    while time.time() < deadline and not ((out / TRIALS_CSV).is_file() and _spawned_children()):
+        time.sleep(0.05)
+    victims = _spawned_children()
+    assert victims, "no pool worker found"
+    os.kill(victims[0], signal.SIGKILL)
+    thread.join(timeout=600)
+    assert "s" in result
+    pd.testing.assert_frame_equal(table(out), table(smoke_run), check_dtype=False)
