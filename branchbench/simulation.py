@@ -33,6 +33,8 @@ if TYPE_CHECKING:
     from branchbench.model import BranchModel
 
 FollowStatus = Literal["done", "force", "slip", "timeout", "stuck", "error"]
+#: Samples buffered before they are written to the trial log (0.5 s at the FT300's 100 Hz).
+_LOG_EVERY_SAMPLES = 50
 SENSOR_FRAME = "tool0"  # the FT300 sits on the flange: sensor frame = tool0
 BASE_FRAME = "base_link"
 
@@ -350,6 +352,19 @@ class Simulation:
             zone=zone,
         )
 
+    def _log_samples(self, log: TrialLog, rec: _Recorder, lo: int, hi: int) -> None:
+        """Write recorded samples [lo, hi) as wrench, tool and grasp poses and joint states."""
+        from branchbench.log import GRASP_POSE_TOPIC, TOOL_POSE_TOPIC
+
+        t = rec.t[lo:hi]
+        log.write_wrenches(t, rec.wrench[lo:hi, :3], rec.wrench[lo:hi, 3:], SENSOR_FRAME)
+        q_xyzw = rec.q_tool[lo:hi][:, [1, 2, 3, 0]]
+        log.write_poses(TOOL_POSE_TOPIC, t, rec.p_tool[lo:hi], q_xyzw, BASE_FRAME)
+        log.write_poses(GRASP_POSE_TOPIC, t, rec.p_grasp[lo:hi], q_xyzw, BASE_FRAME)
+        log.write_joint_states(
+            t, list(self.scene.joint_names), rec.q[lo:hi], rec.qd[lo:hi], rec.effort[lo:hi]
+        )
+
     # ------------------------------------------------------------------ follow
     def follow(
         self,
@@ -426,6 +441,7 @@ class Simulation:
         next_frame = 0
         slip_until = -1
         slipped = False
+        logged = 0  # samples already written to the log
         armed = force_stop_from_n is None
         disarmed_bound = float(force_stop_from_n) if force_stop_from_n is not None else np.inf
         f_adr, t_adr = ids.force_adr, ids.torque_adr
@@ -466,6 +482,10 @@ class Simulation:
                 rec.qd[i] = d.qvel[arm_d]
                 rec.effort[i] = d.actuator_force[act]
                 rec.n += 1
+                if log is not None and rec.n - logged >= _LOG_EVERY_SAMPLES:
+                    # Stream to the log as we go: a killed process keeps all but the last chunk.
+                    self._log_samples(log, rec, logged, rec.n)
+                    logged = rec.n
                 f = w[:3]
                 hit = bool(exceeds_threshold(f, thr, mode))
                 armed = armed or not hit
@@ -530,17 +550,8 @@ class Simulation:
         torque = rec.wrench[:n_rec, 3:].copy()
         hold = d.ctrl[act].copy()
         self.servo.q_cmd = hold
-        if log is not None and n_rec:
-            t = rec.t[:n_rec]
-            log.write_wrenches(t, force, torque, SENSOR_FRAME)
-            q_xyzw = rec.q_tool[:n_rec][:, [1, 2, 3, 0]]
-            from branchbench.log import GRASP_POSE_TOPIC, TOOL_POSE_TOPIC
-
-            log.write_poses(TOOL_POSE_TOPIC, t, rec.p_tool[:n_rec], q_xyzw, BASE_FRAME)
-            log.write_poses(GRASP_POSE_TOPIC, t, rec.p_grasp[:n_rec], q_xyzw, BASE_FRAME)
-            log.write_joint_states(
-                t, list(self.scene.joint_names), rec.q[:n_rec], rec.qd[:n_rec], rec.effort[:n_rec]
-            )
+        if log is not None and n_rec > logged:
+            self._log_samples(log, rec, logged, n_rec)
         p_end = self.p_grasp_in_base
         reached = None if goal is None else bool(np.linalg.norm(p_end - goal) <= radius)
         if log is not None and status == "done":

@@ -50,6 +50,9 @@ def test_force_aware_trial_replans_and_logs_every_plan(
     texts = list(rec.events["text"])
     assert "replan 1" in texts and texts[-1] == f"outcome: {result.outcome}"
     assert PLAN_TOPIC in rec.topics
+    # Samples are streamed to the log during each follow(): every sample once, in time order.
+    assert len(rec.wrench) == sum(len(f.force_t_s) for f in follows)
+    assert np.all(np.diff(rec.wrench["t_s"].to_numpy()) > 0)
 
 
 def test_same_seed_same_trial(low_bound_cfg: ExperimentConfig) -> None:
