@@ -135,9 +135,20 @@ def test_zones_of_obvious_points(model: BranchModel) -> None:
     assert model.solve(1.2, 0.0, 1.0).reason.startswith("out of reach")
     assert model.solve(0.3, 0.9, 1.0).zone == "safe"  # a gentle bend: monotone rise to the tip
     assert model.solve(0.6, -0.5, 1.0).zone == "caution"  # bent over and down: rises above the tip
-    loop = model.solve(0.05, -0.05, 1.0)  # tip back at the base: only a loop fits
-    assert loop.zone in ("risky", "caution")
-    assert loop.zone == "risky" or loop.points[:, 1].max() > 0.0
+    # Tip folded back just above the base: the lowest-energy shape found is a loop through itself.
+    loop = model.solve(0.02, 0.1, 1.0)
+    assert loop.zone == "risky" and "self-intersecting" in loop.reason
+
+
+def test_classifier_separates_loops_from_bends(model: BranchModel) -> None:
+    """The zone test on prescribed shapes (no solver): a constant-curvature curve turning 1.25 turns
+    crosses itself (risky); one turning 0.75 turns does not, but rises above its tip (caution); a
+    quarter turn to the right rises monotonically (safe)."""
+    s = model._sq
+    for turns, zone in [(-1.25, "risky"), (-0.75, "caution"), (-0.25, "safe")]:
+        a = np.linalg.lstsq(model._B_q, 2 * math.pi * turns * s, rcond=None)[0]
+        z_tip = float(model.curve(a)[-1, 1])
+        assert model.classify(a, z_tip)[0] == zone, turns
 
 
 def test_fixed_tip_angle_is_respected(model: BranchModel) -> None:
