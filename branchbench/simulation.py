@@ -33,8 +33,8 @@ if TYPE_CHECKING:
     from branchbench.model import BranchModel
 
 FollowStatus = Literal["done", "force", "slip", "timeout", "stuck", "error"]
-#: Samples buffered before they are written to the trial log (0.5 s at the FT300's 100 Hz).
-_LOG_EVERY_SAMPLES = 50
+#: Samples buffered before they are written to the trial log (1 s at the FT300's 100 Hz).
+_LOG_EVERY_SAMPLES = 100
 SENSOR_FRAME = "tool0"  # the FT300 sits on the flange: sensor frame = tool0
 BASE_FRAME = "base_link"
 
