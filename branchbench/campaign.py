@@ -353,7 +353,12 @@ def _run_pool_until_broken(
         while queue or pending:
             while queue and len(pending) < 2 * workers:
                 spec = queue.pop(0)
-                pending[pool.submit(_run_one_safe, cfg, spec, out_dir)] = spec
+                try:
+                    pending[pool.submit(_run_one_safe, cfg, spec, out_dir)] = spec
+                except BrokenProcessPool:  # the pool broke since the last wait(): spec never ran
+                    queue.insert(0, spec)
+                    _kill_pool(pool)
+                    return list(pending.values())
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
                 spec = pending.pop(fut)
