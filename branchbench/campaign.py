@@ -126,43 +126,21 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_context(cfg: ExperimentConfig) -> dict[str, Any]:
-    """Per-process cache: safety map and planners built once; a simulation per branch stiffness."""
+    """Per-process cache: the trial rig (task, safety maps, planners, simulations) built once per config."""
     digest = cfg.trials_digest()
     if _WORKER.get("digest") != digest:
-        import numpy as np
+        from branchbench.rig import TrialRig
 
-        from branchbench.planner import Planner
-        from branchbench.safety_map import load_or_build_safety_map
-
-        smap = load_or_build_safety_map(
-            cfg.model, cfg.branch.grasp_arc_length_m, np.array(cfg.scene.branch_base_in_base_m)
-        )
         _WORKER.clear()
-        _WORKER.update(
-            digest=digest,
-            planners={v: Planner.from_config(cfg, smap, variant=v) for v in VARIANT_INDEX},  # type: ignore[arg-type]
-            sims={},
-        )
+        _WORKER.update(digest=digest, rig=TrialRig(cfg))
     return _WORKER
 
 
 def run_one(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, Any]:
     """Run one trial in this process and write its MCAP atomically; returns the CSV row."""
     from branchbench.log import TrialLog
-    from branchbench.simulation import Simulation
-    from branchbench.trial import jittered_config, run_trial, trial_streams
 
-    ctx = _worker_context(cfg)
-    branch_rng, _, _ = trial_streams(spec)
-    tcfg = jittered_config(cfg, branch_rng)
-    E = tcfg.branch.youngs_modulus_pa
-    sims = ctx["sims"]
-    if E not in sims:
-        import numpy as np
-
-        if len(sims) > 4:
-            sims.clear()
-        sims[E] = Simulation.build(tcfg, np.random.default_rng(0))
+    rig = _worker_context(cfg)["rig"]
     final = out_dir / MCAP_DIR / f"{spec.key}.mcap"
     tmp = final.with_suffix(".mcap.part")
     with TrialLog(tmp) as log:
@@ -176,7 +154,7 @@ def run_one(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, 
                 "config_digest": cfg.digest(),
             },
         )
-        result = run_trial(tcfg, spec, sims[E], ctx["planners"][spec.variant], log)
+        result = rig.run(spec, log)
     os.replace(tmp, final)
     return result.row()
 
@@ -291,11 +269,12 @@ def run_campaign(
 
 
 def _prebuild_cache(cfg: ExperimentConfig) -> None:
-    """Build the dense safety map once in the parent so workers only read the cache."""
-    from branchbench.model import BranchModel
-    from branchbench.safety_map import load_or_build_dense_map
+    """Build the dense safety map(s) once in the parent so workers only read the cache."""
+    from branchbench.rig import TrialRig
 
-    load_or_build_dense_map(BranchModel(cfg.model))
+    rig = TrialRig(cfg)
+    for start_task in rig.task.starts:
+        rig.safety_map(start_task)
 
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:

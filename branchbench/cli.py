@@ -161,23 +161,24 @@ def plan_cmd(
 
     from branchbench.plan_figure import plan_figure
     from branchbench.plan_file import PlanFile, save_plan
-    from branchbench.planner import Planner
+    from branchbench.rig import TrialRig
 
     with user_errors():
         cfg = load(config, {"planner.variant": variant})
+        p_start, start_index = _plan_point(start, "start", list(cfg.campaign.starts_m))
+        if goal is not None:  # the goal orientation and the camera follow the goal
+            cfg = with_overrides(cfg, {"campaign.goal_m": _plan_point(goal, "goal", None)[0]})
         c = cfg.campaign
-        p_start, start_index = _plan_point(start, "start", list(c.starts_m))
-        p_goal = _plan_point(goal, "goal", None)[0] if goal is not None else list(c.goal_m)
         seed_used = c.seed if seed is None else seed
-        smap = None
-        if cfg.planner.variant != "baseline":
-            from branchbench.safety_map import load_or_build_safety_map
-
-            smap = load_or_build_safety_map(
-                cfg.model, cfg.branch.grasp_arc_length_m, np.array(cfg.scene.branch_base_in_base_m)
-            )
-        planner = Planner.from_config(cfg, smap, goal_in_base=p_goal)
-        result = planner.plan(p_start, c.start_quat_xyzw, np.random.default_rng(seed_used))
+        rig = TrialRig(cfg)
+        start_task = rig.start_task(start_index, None if start_index else np.array(p_start))
+        planner = rig.planner(cfg.planner.variant, start_task)
+        result = planner.plan(
+            p_start,
+            start_task.rest.quat_start_xyzw,
+            np.random.default_rng(seed_used),
+            quat_goal_xyzw=start_task.quat_goal_xyzw,
+        )
         pc = cfg.planner
         meta = {
             **result.meta(),

@@ -90,10 +90,18 @@ class BranchConfig(_Section):
         0.05, ge=0, description="Rod elastic damping (MuJoCo flex elasticity damping) [s]."
     )
     segments: int = Field(20, ge=4, le=200, description="Number of rod edges between base and grasp point.")
+    rest_shape: Literal["start", "straight"] = Field(
+        "start",
+        description="Stress-free shape of the rod: 'start' (the geometric model's shape at the trial's "
+        "start: the branch is grasped in its natural pose, unloaded, so each start is its own natural "
+        "branch; one compiled model per start) or 'straight' (a straight vertical rod placed, preloaded, on "
+        "the model's shape at the start).",
+    )
     grasp: Literal["ball", "clamped"] = Field(
-        "ball",
-        description="Grasp constraint: 'ball' (one connect, the branch may pivot in the fingers) or "
-        "'clamped' (three connects, no relative rotation).",
+        "clamped",
+        description="Grasp constraint: 'clamped' (three connects: the gripper holds the branch's position "
+        "and tangent, like the paper's Robotiq gripper, so the wrist feels torque) or 'ball' (one connect, "
+        "the branch may pivot in the fingers).",
     )
     slip_force_n: float = Field(
         100.0, gt=0, description="Grasp force above which the branch slips out of the gripper [N]."
@@ -121,6 +129,12 @@ class ModelConfig(_Section):
     )
     tip_angle_rad: float | None = Field(
         None, description="Fixed tip angle theta(L) [rad]; omit for a free tip (zero moment at the grasp)."
+    )
+    rest: Literal["straight", "start"] = Field(
+        "straight",
+        description="Stress-free shape the model assumes: 'straight' (the paper's model, energy 1/2 int EI "
+        "theta'^2) or 'start' (the branch's true rest shape at the trial's start, energy 1/2 int EI "
+        "(theta' - kappa_0)^2; zones and maps then differ per start).",
     )
     quadrature_points: int = Field(32, ge=8, le=400, description="Gauss-Legendre nodes for the integrals.")
     curve_points: int = Field(64, ge=8, le=1000, description="Samples K along the returned curve.")
@@ -260,6 +274,50 @@ class SensingConfig(_Section):
         description="After a replan the force stop re-arms once the force is back under the bound; until "
         "then it trips if the force exceeds the level of the last stop by this much [N].",
     )
+    unload_retreat_m: float = Field(
+        0.03,
+        ge=0,
+        description="After a force stop the grasp point first retreats, in steps along minus the measured "
+        "force (the direction that unloads an elastic branch), orientation held, until the force level is "
+        "unload_margin_n under the bound or this distance is covered; then the replan starts there [m]. "
+        "0: replan at once from where the force stopped.",
+    )
+    unload_step_m: float = Field(
+        0.005,
+        gt=0,
+        description="Length of one retreat step [m]; the direction is re-measured after each (a nearly "
+        "straight branch is stiff along its axis, so long blind steps could load it the other way).",
+    )
+    unload_margin_n: float = Field(
+        5.0, ge=0, description="The retreat ends once the force level is this far under the bound [N]."
+    )
+
+
+class TaskConfig(_Section):
+    """The paper's task: turn a flower on the branch towards a camera on another arm (section V-A)."""
+
+    flower_arc_m: float = Field(
+        0.08, ge=0, description="Arc length from the grasp point to the flower, towards the free tip [m]."
+    )
+    flower_normal_in_tool: Vec3 = Field(
+        (0.0, 0.0, 1.0),
+        description="Direction the flower faces, in the gripper (tool0) frame of the grasp [-]: +z is the "
+        "gripper's approach, so the flower faces away from the manipulating arm.",
+    )
+    camera_m: Vec3 | None = Field(
+        None,
+        description="Camera position, base frame [m]; omit to place it where the flowers of the five natural "
+        "(moment-free) goal poses face it together, camera_distance_m from them (README).",
+    )
+    camera_distance_m: float = Field(
+        0.5, gt=0, description="Distance of the placed camera from the mean flower position at the goal [m]."
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> TaskConfig:
+        if sum(c * c for c in self.flower_normal_in_tool) < 1e-12:
+            raise ValueError("flower_normal_in_tool must not be zero")
+        return self
 
 
 class CampaignConfig(_Section):
@@ -277,19 +335,33 @@ class CampaignConfig(_Section):
         min_length=1,
         description="Start positions of the grasp point, base frame [m] (Table I).",
     )
-    start_quat_xyzw: Quat = Field(
-        (0.0, 0.70710678, 0.0, 0.70710678), description="Gripper (tool0) orientation at the start."
+    start_quat_xyzw: Quat | None = Field(
+        None,
+        description="Gripper (tool0) orientation at every start; omit for the grasp frame of the branch's "
+        "tangent at each start (README: grasp convention).",
     )
-    goal_quat_xyzw: Quat = Field(
-        (0.0, 0.70710678, 0.0, 0.70710678), description="Gripper (tool0) orientation at the goal."
+    goal_quat_xyzw: Quat | None = Field(
+        None,
+        description="Gripper (tool0) orientation at the goal; omit for the orientation nearest the branch's "
+        "natural one that points the flower at the camera, per start (README).",
     )
     trials_per_start: int = Field(10, ge=1, description="Trials per start.")
     variants: list[VariantName] = Field(
         default_factory=lambda: list(VARIANTS), min_length=1, description="Planner variants to run."
     )
-    time_limit_s: float = Field(400.0, gt=0, description="Trial time limit, simulated [s].")
+    time_limit_s: float = Field(
+        400.0,
+        gt=0,
+        description="Trial time limit [s]: simulated motion plus planning compute time (the real robot "
+        "waited for its planner).",
+    )
     settle_s: float = Field(0.3, ge=0, description="Settle time at the start before taring [s].")
-    max_replans: int = Field(50, ge=0, description="Replans after which a force-aware trial gives up.")
+    max_replans: int | None = Field(
+        None,
+        ge=0,
+        description="Optional cap on replans (not in the paper): a trial that would replan once more ends "
+        "with outcome 'replan-limit'. Omit for no cap.",
+    )
     seed: int = Field(2025, ge=0, description="Campaign seed; every trial seed derives from it.")
     youngs_modulus_jitter: float = Field(
         0.0, ge=0, lt=1, description="Per-trial relative jitter of E (uniform +-fraction)."
@@ -300,6 +372,8 @@ class CampaignConfig(_Section):
     def _check(self) -> CampaignConfig:
         for name in ("start_quat_xyzw", "goal_quat_xyzw"):
             q = getattr(self, name)
+            if q is None:
+                continue
             n = sum(c * c for c in q) ** 0.5
             if abs(n - 1.0) > 1e-3:
                 raise ValueError(f"{name} must be a unit quaternion (norm {n:.4f})")
@@ -316,7 +390,17 @@ class ExperimentConfig(_Section):
     planner: PlannerConfig = PlannerConfig()
     servo: ServoConfig = ServoConfig()
     sensing: SensingConfig = SensingConfig()
+    task: TaskConfig = TaskConfig()
     campaign: CampaignConfig = CampaignConfig()
+
+    @model_validator(mode="after")
+    def _check(self) -> ExperimentConfig:
+        if self.task.flower_arc_m > self.branch.tip_length_m:
+            raise ValueError(
+                f"task.flower_arc_m ({self.task.flower_arc_m} m) lies beyond the branch's free tip "
+                f"(branch.tip_length_m = {self.branch.tip_length_m} m)"
+            )
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (paths as strings)."""

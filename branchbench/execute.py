@@ -80,14 +80,15 @@ def execute_plan(
         SolverError, SimulationError: the start cannot be reached or MuJoCo fails at the start.
     """
     from branchbench import log as mlog
-    from branchbench.simulation import Simulation
+    from branchbench.rig import TrialRig
 
     start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed)
     goal = np.array(cfg.campaign.goal_m)
     radius = cfg.planner.goal_radius_m
     wall0 = time.perf_counter()
-    sim = Simulation.build(cfg, np.random.default_rng(seed))
-    st = sim.reset_to_start(start, plan.quat_xyzw[0])
+    rig = TrialRig(cfg)
+    sim = rig.simulation(rig.start_task(start_index, None if start_index else start))
+    st = sim.reset_to_start(start, plan.quat_xyzw[0], rng=np.random.default_rng(seed))
     mcap_path = out_dir / "trial.mcap"
     fps = VIDEO_FPS if video_path else None
     with mlog.TrialLog(mcap_path) as log:
@@ -98,8 +99,9 @@ def execute_plan(
         res = sim.follow(
             plan.p_grasp_in_base,
             plan.quat_xyzw,
-            stop_on_force=False,
             time_limit_s=cfg.campaign.time_limit_s,
+            goal_m=goal,
+            goal_radius_m=radius,
             log=log,
             record_qpos_hz=fps,
         )
@@ -107,7 +109,7 @@ def execute_plan(
         reached = offset <= radius and not res.slipped
         if res.slipped:
             outcome = "slip"
-        elif res.status == "done":
+        elif res.status in ("done", "goal"):
             outcome = "success" if reached else "missed"
         else:
             outcome = res.status
@@ -180,18 +182,15 @@ def execute_closed_loop(
     ``seed`` seeds the sensor noise and the planner (default ``campaign.seed``).
     """
     from branchbench import log as mlog
-    from branchbench.planner import Planner
-    from branchbench.safety_map import load_or_build_safety_map
-    from branchbench.simulation import Simulation
+    from branchbench.rig import TrialRig
     from branchbench.trial import TrialSpec, run_trial_detailed
 
     start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed)
     wall0 = time.perf_counter()
-    smap = load_or_build_safety_map(
-        cfg.model, cfg.branch.grasp_arc_length_m, np.array(cfg.scene.branch_base_in_base_m)
-    )
-    planner = Planner.from_config(cfg, smap, variant="force-aware")
-    sim = Simulation.build(cfg, np.random.default_rng(seed))
+    rig = TrialRig(cfg)
+    start_task = rig.start_task(start_index, None if start_index else start)
+    planner = rig.planner("force-aware", start_task)
+    sim = rig.simulation(start_task)
     spec = TrialSpec("force-aware", start_index or 0, 1, seed)
     mcap_path = out_dir / "trial.mcap"
     with mlog.TrialLog(mcap_path) as log:
@@ -201,8 +200,9 @@ def execute_closed_loop(
             spec,
             sim,
             planner,
+            rig.task,
             log,
-            start_in_base=start,
+            start_task=start_task,
             first_waypoints=(plan.p_grasp_in_base, plan.quat_xyzw),
             record_qpos_hz=VIDEO_FPS if video_path else None,
         )

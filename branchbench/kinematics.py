@@ -108,20 +108,46 @@ class Kinematics:
         tolerance: float = 1e-9,
         max_iterations: int = 200,
         damping: float = 1e-6,
+        continuation_steps: int = 16,
     ) -> np.ndarray:
         """Joint vector (6,) [rad] placing tool0 at the pose, by damped Newton steps from ``q_seed_rad``.
 
-        The result is wrapped to within pi of the seed so the arm takes the seed's branch (elbow, wrist).
+        When Newton from the seed does not converge (a target far from the seed's pose), the target is
+        approached by continuation: ``continuation_steps`` intermediate poses from the seed's pose to the
+        target (straight line, SLERP), each solved from the previous solution. The result is wrapped to
+        within pi of the seed so the arm takes the seed's branch (elbow, wrist).
 
         Raises:
             SolverError: no convergence (pose out of reach or at a singularity); carries the residual.
         """
-        q = np.asarray(q_seed_rad, dtype=float).copy()
+        seed = np.asarray(q_seed_rad, dtype=float)
         p_t = np.asarray(p_tool_in_base, dtype=float)
+        R_t = np.asarray(R_base_tool, dtype=float)
+        q, err = self._newton(p_t, R_t, seed, tolerance, max_iterations, damping)
+        if err >= max(tolerance, 1e-6):
+            q, err = self._continuation(
+                p_t, R_t, seed, tolerance, max_iterations, damping, continuation_steps
+            )
+        if err >= max(tolerance, 1e-6):
+            q, err = self._wrist_seeds(p_t, R_t, seed, tolerance, max_iterations, damping)
+        if err >= max(tolerance, 1e-6):
+            raise SolverError(f"IK did not converge: residual {err:.2e} for tool0 at {p_t.round(4).tolist()}")
+        return seed + (q - seed + np.pi) % (2 * np.pi) - np.pi
+
+    def _newton(
+        self,
+        p_t: np.ndarray,
+        R_t: np.ndarray,
+        q0: np.ndarray,
+        tolerance: float,
+        max_iterations: int,
+        damping: float,
+    ) -> tuple[np.ndarray, float]:
+        q = q0.copy()
         err = np.inf
         for _ in range(max_iterations):
             pose, J = self.fk_and_jacobian(q)
-            e = np.concatenate([p_t - pose.p_tool_in_base, rotation_error(pose.R_base_tool, R_base_tool)])
+            e = np.concatenate([p_t - pose.p_tool_in_base, rotation_error(pose.R_base_tool, R_t)])
             err = float(np.linalg.norm(e))
             if err < tolerance:
                 break
@@ -130,7 +156,50 @@ class Kinematics:
             if step > 0.5:
                 dq *= 0.5 / step
             q += dq
-        if err >= max(tolerance, 1e-6):
-            raise SolverError(f"IK did not converge: residual {err:.2e} for tool0 at {p_t.round(4).tolist()}")
-        q = q_seed_rad + (q - q_seed_rad + np.pi) % (2 * np.pi) - np.pi
-        return q
+        return q, err
+
+    def _wrist_seeds(
+        self,
+        p_t: np.ndarray,
+        R_t: np.ndarray,
+        seed: np.ndarray,
+        tolerance: float,
+        max_iterations: int,
+        damping: float,
+    ) -> tuple[np.ndarray, float]:
+        """Newton from the seed with its wrist joints turned by multiples of pi/2 (a fixed set);
+        of the solutions within the joint limits, the one nearest the seed."""
+        best, best_err, best_d = seed.copy(), np.inf, np.inf
+        turns = np.array([0.0, 0.5, -0.5, 1.0]) * np.pi
+        for a in turns:
+            for b in turns:
+                for c in turns:
+                    q0 = seed + np.array([0.0, 0.0, 0.0, a, b, c])
+                    q, err = self._newton(p_t, R_t, q0, tolerance, max_iterations, damping)
+                    q = seed + (q - seed + np.pi) % (2 * np.pi) - np.pi
+                    inside = bool(np.all(q >= self.q_min_rad) and np.all(q <= self.q_max_rad))
+                    d = float(np.linalg.norm(q - seed))
+                    if err < max(tolerance, 1e-6) and inside and d < best_d:
+                        best, best_err, best_d = q, err, d
+        return best, best_err
+
+    def _continuation(
+        self,
+        p_t: np.ndarray,
+        R_t: np.ndarray,
+        seed: np.ndarray,
+        tolerance: float,
+        max_iterations: int,
+        damping: float,
+        steps: int,
+    ) -> tuple[np.ndarray, float]:
+        from branchbench.orientation import slerp
+
+        pose0 = self.fk(seed)
+        q0_xyzw, qt_xyzw = matrix_to_quat_xyzw(pose0.R_base_tool), matrix_to_quat_xyzw(R_t)
+        q, err = seed.copy(), np.inf
+        for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
+            p_s = (1.0 - s) * pose0.p_tool_in_base + s * p_t
+            R_s = quat_xyzw_to_matrix(slerp(q0_xyzw, qt_xyzw, float(s)))
+            q, err = self._newton(p_s, R_s, q, tolerance, max_iterations, damping)
+        return q, err

@@ -193,10 +193,13 @@ class BranchModel:
     def _build(self, plugin: str, fixed_tip_angle: bool) -> ca.Function:
         m = self.n_coeffs
         a = ca.SX.sym("a", m)
-        p = ca.SX.sym("p", 3)  # tip x, tip z, tip angle (used only when fixed) [-], [-], [rad]
+        # Parameters: tip x, tip z [-], tip angle [rad] (used only when fixed), then the rest shape's reduced
+        # coefficients a_rest (zero: the straight branch), so one NLP serves every rest shape.
+        p = ca.SX.sym("p", 3 + m)
         theta = math.pi / 2 + ca.mtimes(ca.DM(self._B_q), a)
         w = ca.DM(self._wq)
-        f = 0.5 * ca.mtimes([a.T, ca.DM(self._Q), a])
+        da = a - p[3:]
+        f = 0.5 * ca.mtimes([da.T, ca.DM(self._Q), da])  # 1/2 int (theta' - kappa_0)^2, kappa_0 = D a_rest
         g = [ca.dot(w, ca.cos(theta)) - p[0], ca.dot(w, ca.sin(theta)) - p[1]]
         if fixed_tip_angle:
             g.append(math.pi / 2 + ca.mtimes(ca.DM(self._B_one), a) - p[2])
@@ -235,7 +238,7 @@ class BranchModel:
         return ca.nlpsol(f"branch_{plugin}_{int(fixed_tip_angle)}", plugin, nlp, opts)
 
     def _run(self, plugin: str, fixed: bool, X0: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Solve N problems: starts X0 (N, m), parameters P (N, 3). Returns a, lam, g, f arrays."""
+        """Solve N problems: starts X0 (N, m), parameters P (N, 3 + m). Returns a, lam, g, f arrays."""
         S = self._solver(plugin, fixed)
         ng = 3 if fixed else 2
         N, m = X0.shape
@@ -252,7 +255,8 @@ class BranchModel:
             # Pad the last chunk with the straight branch (tip at (0, 1) from a zero start): the solver
             # returns at once, so padding costs nothing.
             x0 = np.zeros((_MAP_CHUNK, m))
-            p = np.tile([0.0, 1.0, math.pi / 2], (_MAP_CHUNK, 1))
+            p = np.zeros((_MAP_CHUNK, 3 + m))
+            p[:, 1], p[:, 2] = 1.0, math.pi / 2
             x0[:n_real], p[:n_real] = X0[lo : lo + n_real], P[lo : lo + n_real]
             # Mapped nlpsol defaults its bounds to 0, so the +-inf variable bounds must be explicit.
             r = Smap(x0=x0.T, p=p.T, lbx=-inf, ubx=inf, lbg=zero, ubg=zero)
@@ -274,8 +278,9 @@ class BranchModel:
         lam = np.where(np.isfinite(lam), lam, 0.0)
         theta = math.pi / 2 + a @ self._B_q.T  # (N, nq)
         wq = self._wq
-        # Lagrangian gradient Q a + lam_x d(int cos)/da + lam_z d(int sin)/da [+ lam_t d theta(1)/da].
-        grad = a @ self._Q
+        # Lagrangian gradient Q (a - a_rest) + lam_x d(int cos)/da + lam_z d(int sin)/da
+        # [+ lam_t dtheta(1)/da].
+        grad = (a - P[:, 3:]) @ self._Q
         grad += (lam[:, :1] * (-np.sin(theta) * wq)) @ self._B_q
         grad += (lam[:, 1:2] * (np.cos(theta) * wq)) @ self._B_q
         if lam.shape[1] == 3:
@@ -293,14 +298,21 @@ class BranchModel:
         w = self._w_trap
         return np.stack([np.cos(theta) @ w, np.sin(theta) @ w], axis=1)
 
-    def initial_guesses(self, x: float, z: float, tip_angle: float | None = None) -> list[np.ndarray]:
+    def initial_guesses(
+        self, x: float, z: float, tip_angle: float | None = None, rest: np.ndarray | None = None
+    ) -> list[np.ndarray]:
         """Analytic starting guesses for a normalised tip (x, z): arcs, cantilever and buckled shapes.
 
-        Each guess is a tangent-angle profile projected on the basis by least squares.
+        Each guess is a tangent-angle profile projected on the basis by least squares. With a curved rest
+        shape (reduced coefficients ``rest``) the rest shape itself and the rest shape turned by the arc that
+        carries its tip's chord onto the target's come first.
         """
-        phi = math.atan2(z, x)  # chord direction from base to tip [rad]
-        # A circular arc of length 1 leaving the base upwards has its chord at pi/2 + turn/2.
-        turn = math.remainder(2.0 * (phi - math.pi / 2), 4.0 * math.pi)
+        turn = _arc_turn(x, z)
+        rest_guesses: list[np.ndarray] = []
+        if rest is not None and np.any(rest):
+            tip_rest = self._curve_ends(rest[None])[0]
+            extra = (turn - _arc_turn(float(tip_rest[0]), float(tip_rest[1]))) * self._sq
+            rest_guesses = [rest, rest + self._B_pinv @ extra]
         other = turn - math.copysign(2.0 * math.pi, turn)  # round the other way (looping guesses)
         s = self._sq
         bow = np.sin(2.0 * math.pi * s)  # leans out and comes back (buckled C shapes, either side)
@@ -313,43 +325,47 @@ class BranchModel:
         ]
         if tip_angle is not None:
             profiles.append((tip_angle - math.pi / 2) * s)
-        return list(np.stack(profiles) @ self._B_pinv.T)
+        return rest_guesses + list(np.stack(profiles) @ self._B_pinv.T)
 
     def solve_batch(
         self,
         tips: np.ndarray,
-        tip_angle: float | None = None,
+        tip_angle: float | np.ndarray | None = None,
         warm_starts: np.ndarray | None = None,
         cold_starts: bool = True,
         n_cold: int | None = None,
         fallback: bool = True,
+        rest: np.ndarray | None = None,
     ) -> BatchSolution:
         """Lowest-energy converged solution for each normalised tip (L = 1).
 
         Args:
             tips: (n, 2) normalised tip positions (x/L, z/L); all must be within reach.
-            tip_angle: Fixed tip angle [rad] or None for a free tip.
+            tip_angle: Fixed tip angle [rad], one for all tips or (n,) one per tip; None for a free tip.
             warm_starts: (n, k, m) extra reduced starts per tip (NaN rows are skipped), or None.
             cold_starts: Also start from the analytic guesses.
             n_cold: Use only the first ``n_cold`` analytic guesses (None: all).
             fallback: Retry tips that failed every start with IPOPT.
+            rest: (m,) reduced coefficients of the stress-free shape; None: straight.
         """
         tips = np.asarray(tips, dtype=float).reshape(-1, 2)
         n, m = len(tips), self.n_coeffs
+        fixed = tip_angle is not None
+        angles = np.broadcast_to(np.asarray(tip_angle if fixed else 0.0, dtype=float), (n,))
+        a_rest = np.zeros(m) if rest is None else np.asarray(rest, dtype=float).reshape(m)
         starts: list[np.ndarray] = []
         owner: list[int] = []
         for i, (x, z) in enumerate(tips):
             cand = list(warm_starts[i]) if warm_starts is not None else []
             if cold_starts or not cand:
-                cand += self.initial_guesses(x, z, tip_angle)[:n_cold]
+                cand += self.initial_guesses(x, z, float(angles[i]) if fixed else None, a_rest)[:n_cold]
             for a0 in cand:
                 if np.all(np.isfinite(a0)):
                     starts.append(a0)
                     owner.append(i)
         X0 = np.asarray(starts).reshape(-1, m)
         own = np.asarray(owner, dtype=int)
-        P = np.column_stack([tips[own], np.full(len(own), tip_angle or 0.0)])
-        fixed = tip_angle is not None
+        P = np.column_stack([tips[own], angles[own], np.tile(a_rest, (len(own), 1))])
         best = BatchSolution.empty(n, m, 3 if fixed else 2)
         for plugin in ("sqpmethod", "ipopt") if fallback else ("sqpmethod",):
             if plugin == "sqpmethod":
@@ -368,10 +384,11 @@ class BranchModel:
         z: float,
         tip_angle: float | None = None,
         warm_starts: Sequence[np.ndarray] = (),
+        rest: np.ndarray | None = None,
     ) -> _Solution | None:
         """Lowest-energy converged solution for one normalised tip, or None if every start failed."""
         ws = np.asarray(warm_starts, dtype=float).reshape(1, -1, self.n_coeffs) if len(warm_starts) else None
-        b = self.solve_batch(np.array([[x, z]]), tip_angle, ws)
+        b = self.solve_batch(np.array([[x, z]]), tip_angle, ws, rest=rest)
         if not b.ok[0]:
             return None
         return _Solution(True, b.a[0], float(b.energy[0]), b.force[0], b.lam[0])
@@ -406,6 +423,7 @@ class BranchModel:
         length_m: float,
         tip_angle_rad: float | None = None,
         warm_starts: Sequence[np.ndarray] = (),
+        rest: np.ndarray | None = None,
     ) -> BranchShape:
         """Minimum-energy shape with the grasp point at (tip_x_m, tip_z_m) relative to the base.
 
@@ -415,28 +433,32 @@ class BranchModel:
             length_m: Arc length L from base to grasp point [m].
             tip_angle_rad: Fixed tip angle theta(L) [rad]; None for the config's (default: free tip).
             warm_starts: Extra reduced coefficient vectors to start from (e.g. a neighbour's solution).
+            rest: Reduced coefficients (in sigma = s/L) of the stress-free shape; None: straight (the
+                paper's model). See :meth:`reduced`.
 
         Returns:
             The lowest-energy shape found; out-of-reach points are risky without calling the solver.
         """
         ws = np.asarray(warm_starts, dtype=float).reshape(1, -1, self.n_coeffs)
         tips = np.array([[tip_x_m, tip_z_m]], dtype=float)
-        return self.solve_many(tips, length_m, tip_angle_rad, ws if ws.shape[1] else None)[0]
+        return self.solve_many(tips, length_m, tip_angle_rad, ws if ws.shape[1] else None, rest=rest)[0]
 
     def solve_many(
         self,
         tips_m: np.ndarray,
         length_m: float,
-        tip_angle_rad: float | None = None,
+        tip_angle_rad: float | np.ndarray | None = None,
         warm_starts: np.ndarray | None = None,
+        rest: np.ndarray | None = None,
     ) -> list[BranchShape]:
         """:meth:`solve` for many grasp points at once (one parallel batch).
 
         Args:
             tips_m: (n, 2) grasp points (x, z) relative to the base [m].
             length_m: Arc length L [m].
-            tip_angle_rad: Fixed tip angle [rad] or None for the config's.
+            tip_angle_rad: Fixed tip angle [rad] (one, or (n,) one per point) or None for the config's.
             warm_starts: (n, k, m) extra reduced starts per point (NaN rows skipped), or None.
+            rest: Reduced coefficients of the stress-free shape (see :meth:`solve`); None: straight.
         """
         if not length_m > 0:
             raise ValueError(f"length_m must be positive, got {length_m}")
@@ -447,7 +469,10 @@ class BranchModel:
         hat = tips_m / length_m
         reach = (hat**2).sum(1) <= 1.0
         ws = warm_starts[reach] if warm_starts is not None else None
-        batch = self.solve_batch(hat[reach], tip_angle_rad, ws)
+        angles = None
+        if tip_angle_rad is not None:
+            angles = np.broadcast_to(np.asarray(tip_angle_rad, dtype=float), (len(tips_m),))[reach]
+        batch = self.solve_batch(hat[reach], angles, ws, rest=rest)
         dt = (time.perf_counter() - t0) / max(1, len(tips_m))  # wall time shared evenly [s]
         shapes: list[BranchShape] = []
         k = 0
@@ -477,6 +502,10 @@ class BranchModel:
             k += 1
         return shapes
 
+    def tip_angle_rad(self, coeffs: np.ndarray) -> float:
+        """Tip angle theta(L) [rad] of a shape from its full coefficients (:attr:`BranchShape.coeffs`)."""
+        return math.pi / 2 + float(self._B_one[0] @ self.reduced(coeffs))
+
     def reduced(self, coeffs: np.ndarray) -> np.ndarray:
         """Reduced coefficient vector (a0 dropped) from :attr:`BranchShape.coeffs`, for warm starts."""
         return np.asarray(coeffs, dtype=float)[1:]
@@ -495,6 +524,14 @@ class BranchModel:
             solve_time_s=dt,
             reason=reason,
         )
+
+
+def _arc_turn(x: float, z: float) -> float:
+    """Total turn of the circular arc of length 1 from a vertical base to the normalised tip (x, z) [rad].
+
+    Such an arc has its chord at pi/2 + turn/2.
+    """
+    return math.remainder(2.0 * (math.atan2(z, x) - math.pi / 2), 4.0 * math.pi)
 
 
 def _self_intersects(curve: np.ndarray) -> bool:

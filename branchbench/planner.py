@@ -297,7 +297,10 @@ class Planner:
         return cls(
             cfg.planner,
             goal_in_base=cfg.campaign.goal_m if goal_in_base is None else goal_in_base,
-            quat_goal_xyzw=cfg.campaign.goal_quat_xyzw,
+            # Per-start goal orientations come with each plan() call (branchbench.task); this is the fallback.
+            quat_goal_xyzw=cfg.campaign.goal_quat_xyzw
+            or cfg.campaign.start_quat_xyzw
+            or (0.0, 0.0, 0.0, 1.0),
             branch_base_in_base_m=cfg.scene.branch_base_in_base_m,
             grasp_arc_length_m=cfg.branch.grasp_arc_length_m,
             safety_map=safety_map,
@@ -450,6 +453,7 @@ class Planner:
         failed_paths: Sequence[np.ndarray] = (),
         refine_iterations: int | None = None,
         finish_at_goal_center: bool | None = None,
+        quat_goal_xyzw: Sequence[float] | np.ndarray | None = None,
     ) -> Plan:
         """Plan from a start to the goal region.
 
@@ -461,6 +465,7 @@ class Planner:
                 by every variant when given; :meth:`replan` is the force-aware entry point.
             refine_iterations: Overrides ``refine_iterations`` of the config.
             finish_at_goal_center: Overrides ``finish_at_goal_center`` of the config.
+            quat_goal_xyzw: Gripper orientation at the goal for this plan (default: the planner's).
 
         Returns:
             The plan.
@@ -483,7 +488,8 @@ class Planner:
         if finish and self._can_finish_at_centre(nodes[-1]):
             nodes = np.vstack([nodes, self.goal_in_base])  # not a tree node: the tree cost is unchanged
         wps = _resample(nodes, self.cfg.waypoint_spacing_m)
-        quats = slerp_along_path(wps, q_start, self.quat_goal_xyzw)
+        q_goal = self.quat_goal_xyzw if quat_goal_xyzw is None else _vec(quat_goal_xyzw, 4, "quat_goal_xyzw")
+        quats = slerp_along_path(wps, q_start, q_goal)
         return Plan(
             variant=self.variant,
             p_grasp_in_base=_frozen(wps),
@@ -512,7 +518,14 @@ class Planner:
         pts = np.vstack([edge_check_points(p_end, self.goal_in_base, self.cfg), self.goal_in_base])
         return bool(self.feasible(pts).all())
 
-    def replan(self, state: GraspState, failed_paths: Sequence[np.ndarray], rng: np.random.Generator) -> Plan:
+    def replan(
+        self,
+        state: GraspState,
+        failed_paths: Sequence[np.ndarray],
+        rng: np.random.Generator,
+        *,
+        quat_goal_xyzw: Sequence[float] | np.ndarray | None = None,
+    ) -> Plan:
         """Force-aware replanning: from the current grasp pose, away from all failed paths, to the goal.
 
         Args:
@@ -537,6 +550,7 @@ class Planner:
             # A replan may end anywhere in the goal region (paper IV-D): the centre may be where the
             # force is too high.
             finish_at_goal_center=False,
+            quat_goal_xyzw=quat_goal_xyzw,
         )
 
     # ------------------------------------------------------------------ the search

@@ -84,10 +84,14 @@ class DenseMap:
         return i, j
 
 
-def model_key(cfg: ModelConfig) -> str:
-    """Cache key: every model setting that changes the solutions (not the cache location)."""
+def model_key(cfg: ModelConfig, rest: np.ndarray | None = None) -> str:
+    """Cache key: every model setting that changes the solutions (not the cache location), and the rest
+    shape's coefficients (a curved rest shape has its own map: bending towards it differs from bending
+    away)."""
     settings = cfg.model_dump(exclude={"cache_dir"})
     settings["version"] = DENSE_MAP_VERSION
+    if rest is not None and np.any(rest):
+        settings["rest"] = [float(f"{v:.12g}") for v in np.asarray(rest, dtype=float)]
     blob = json.dumps(settings, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -99,8 +103,13 @@ def _zones_of_batch(model: BranchModel, tips: np.ndarray, ok: np.ndarray, a: np.
     return zones
 
 
-def build_dense_map(model: BranchModel, progress: ProgressFn | None = None, max_passes: int = 4) -> DenseMap:
-    """Solve the model on the dense (r/L, z/L) grid.
+def build_dense_map(
+    model: BranchModel,
+    progress: ProgressFn | None = None,
+    max_passes: int = 4,
+    rest: np.ndarray | None = None,
+) -> DenseMap:
+    """Solve the model on the dense (r/L, z/L) grid, for the straight branch or the rest shape ``rest``.
 
     Cold starts from three analytic guesses per node, then continuation passes: every node whose zone
     differs from a 4-neighbour's (or that failed next to a solved one) is re-solved from its neighbours'
@@ -122,7 +131,7 @@ def build_dense_map(model: BranchModel, progress: ProgressFn | None = None, max_
 
     idx = np.argwhere(inside)
     tips = np.column_stack([R[inside], Z[inside]])
-    sol = model.solve_batch(tips, tip_angle, n_cold=3, fallback=False)
+    sol = model.solve_batch(tips, tip_angle, n_cold=3, fallback=False, rest=rest)
     ok[inside], A[inside], energy[inside], force[inside] = sol.ok, sol.a, sol.energy, sol.force
     zones = np.full((nr, nz), Zone.RISKY, dtype=np.int8)
     zones[inside] = _zones_of_batch(model, tips, sol.ok, sol.a)
@@ -148,7 +157,7 @@ def build_dense_map(model: BranchModel, progress: ProgressFn | None = None, max_
             W[c, : len(s)] = s
         ci = np.array(cand)
         ctips = np.column_stack([R[ci[:, 0], ci[:, 1]], Z[ci[:, 0], ci[:, 1]]])
-        new = model.solve_batch(ctips, tip_angle, warm_starts=W, cold_starts=False, fallback=False)
+        new = model.solve_batch(ctips, tip_angle, warm_starts=W, cold_starts=False, fallback=False, rest=rest)
         better = new.ok & (new.energy < energy[ci[:, 0], ci[:, 1]] - 1e-9)
         if not better.any():
             break
@@ -163,11 +172,11 @@ def build_dense_map(model: BranchModel, progress: ProgressFn | None = None, max_
     if progress:
         progress(total_steps, total_steps)
     energy[~ok] = np.nan
-    return DenseMap(r_hat, z_hat, zones, force, energy, A, model_key(cfg))
+    return DenseMap(r_hat, z_hat, zones, force, energy, A, model_key(cfg, rest))
 
 
-def _cache_path(cfg: ModelConfig) -> Path:
-    return Path(cfg.cache_dir) / f"dense_map_{model_key(cfg)}.npz"
+def _cache_path(cfg: ModelConfig, rest: np.ndarray | None = None) -> Path:
+    return Path(cfg.cache_dir) / f"dense_map_{model_key(cfg, rest)}.npz"
 
 
 def save_dense_map(dense: DenseMap, path: Path) -> None:
@@ -196,21 +205,24 @@ def load_dense_map(path: Path) -> DenseMap:
 
 
 def load_or_build_dense_map(
-    model: BranchModel, progress: ProgressFn | None = None, use_cache: bool = True
+    model: BranchModel,
+    progress: ProgressFn | None = None,
+    use_cache: bool = True,
+    rest: np.ndarray | None = None,
 ) -> DenseMap:
-    """The dense map for ``model``'s settings, from the disk cache when present and valid."""
-    path = _cache_path(model.cfg)
+    """The dense map for ``model``'s settings (and rest shape), from the disk cache when present and valid."""
+    path = _cache_path(model.cfg, rest)
     if use_cache and path.is_file():
         try:
             dense = load_dense_map(path)
-            if dense.key == model_key(model.cfg) and dense.zones.shape == (
+            if dense.key == model_key(model.cfg, rest) and dense.zones.shape == (
                 model.cfg.dense_r_cells,
                 model.cfg.dense_z_cells,
             ):
                 return dense
         except (OSError, ValueError, KeyError):
             pass  # unreadable cache: rebuild it
-    dense = build_dense_map(model, progress)
+    dense = build_dense_map(model, progress, rest=rest)
     if use_cache:
         save_dense_map(dense, path)
     return dense
@@ -340,10 +352,16 @@ def load_or_build_safety_map(
     *,
     progress: ProgressFn | None = None,
     model: BranchModel | None = None,
+    rest: np.ndarray | None = None,
 ) -> SafetyMap:
-    """The safety map of a branch, building (and caching) the dense map when needed."""
+    """The safety map of a branch, building (and caching) the dense map when needed.
+
+    ``rest``: reduced model coefficients of the branch's stress-free shape (None: straight). The 3D lookup
+    evaluates a grasp point in the vertical plane through the base and the point, with the rest shape swung
+    into that plane: the model ignores the torsion it takes to turn a curved branch about its base.
+    """
     model = model or BranchModel(model_cfg)
-    dense = load_or_build_dense_map(model, progress)
+    dense = load_or_build_dense_map(model, progress, rest=rest)
     return SafetyMap(dense, np.asarray(base_in_base_m, dtype=float), length_m)
 
 

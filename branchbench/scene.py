@@ -64,6 +64,31 @@ def branch_geometry(branch: BranchConfig) -> BranchGeometry:
     return BranchGeometry(ds, n, branch.segments, mass)
 
 
+def rod_vertices_on_curve(
+    points_in_base: np.ndarray, geometry: BranchGeometry, grasp_arc_length_m: float
+) -> np.ndarray:
+    """Rod vertices (n_vertices, 3) [m] on a curve from the base to the grasp point (K, 3) [m].
+
+    Vertices up to the grasp arc length L are placed at their arc length along the curve (its polyline
+    length is rescaled to L); the grasp vertex sits exactly on the curve's end; beyond it the free tip
+    continues straight along the end tangent.
+    """
+    pts = np.asarray(points_in_base, dtype=float)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    L = grasp_arc_length_m
+    s_curve = np.concatenate([[0.0], np.cumsum(seg)]) * (L / max(float(seg.sum()), 1e-12))
+    s_v = geometry.arc_length_m
+    inside = s_v <= L
+    out = np.empty((len(s_v), 3))
+    for k in range(3):
+        out[inside, k] = np.interp(s_v[inside], s_curve, pts[:, k])
+    out[geometry.grasp_vertex] = pts[-1]
+    tangent = pts[-1] - pts[-2]
+    tangent /= np.linalg.norm(tangent)
+    out[~inside] = pts[-1] + (s_v[~inside] - L)[:, None] * tangent
+    return out
+
+
 def _urdf_for_mujoco() -> str:
     """The UR5 URDF with absolute mesh paths, no Gazebo tags and MuJoCo compiler options."""
     share = example_robot_data_share()
@@ -144,14 +169,26 @@ def build_robot_spec(scene: SceneConfig) -> mujoco.MjSpec:
     return spec
 
 
-def build_branch_spec(branch: BranchConfig, scene: SceneConfig) -> mujoco.MjSpec:
-    """The branch: straight and vertical at rest, base clamped at ``scene.branch_base_in_base_m``.
+def build_branch_spec(
+    branch: BranchConfig, scene: SceneConfig, rest_vertices_in_base: np.ndarray | None = None
+) -> mujoco.MjSpec:
+    """The branch, base clamped at ``scene.branch_base_in_base_m``; stress-free in its compiled shape.
 
     A 1D flexcomp (discrete elastic rod: bending and twist from E and Poisson's ratio), edges held at their
-    length by stiff equality constraints, the first edge pinned (clamped base), one site per vertex.
+    length by stiff equality constraints, the first edge pinned (clamped base), one site per vertex. MuJoCo
+    takes the compiled points as the rod's bending and twist reference, so the shape compiled here is the
+    branch's natural (unloaded) shape: straight and vertical by default, or ``rest_vertices_in_base``
+    (n_vertices, 3) [m], whose first edge must be vertical (the clamped base).
     """
     geo = branch_geometry(branch)
-    points = " ".join(f"0 0 {s:.9g}" for s in geo.arc_length_m)
+    base = np.asarray(scene.branch_base_in_base_m, dtype=float)
+    if rest_vertices_in_base is None:
+        rel = np.column_stack([np.zeros((geo.n_vertices, 2)), geo.arc_length_m])
+    else:
+        rel = np.asarray(rest_vertices_in_base, dtype=float) - base
+        if rel.shape != (geo.n_vertices, 3):
+            raise SimulationError(f"rest shape has {rel.shape} vertices, the rod {geo.n_vertices}")
+    points = " ".join(f"{a:.9g} {b:.9g} {c:.9g}" for a, b, c in rel)
     elements = " ".join(f"{i} {i + 1}" for i in range(geo.n_vertices - 1))
     tc = scene.constraint_timeconst_s
     x, y, z = scene.branch_base_in_base_m
@@ -205,16 +242,23 @@ class Scene:
     branch_base_in_base_m: np.ndarray  # (3,) [m]
     grasp_offset_m: float  # tool0 -> grasp point along tool0 z [m]
     joint_names: tuple[str, ...]
+    rest_vertices_in_base: np.ndarray | None = (
+        None  # (n_vertices, 3) compiled stress-free shape; None: straight
+    )
 
 
-def build_scene(cfg: ExperimentConfig) -> Scene:
+def build_scene(cfg: ExperimentConfig, rest_vertices_in_base: np.ndarray | None = None) -> Scene:
     """Compose robot + branch + grasp constraints, compile, resolve ids.
+
+    Args:
+        cfg: The experiment.
+        rest_vertices_in_base: The branch's stress-free shape (n_vertices, 3) [m]; None: straight.
 
     Raises:
         SimulationError: the model does not compile.
     """
     robot = build_robot_spec(cfg.scene)
-    branch = build_branch_spec(cfg.branch, cfg.scene)
+    branch = build_branch_spec(cfg.branch, cfg.scene, rest_vertices_in_base)
     geo = branch_geometry(cfg.branch)
     frame = robot.worldbody.add_frame()
     robot.attach(branch, frame=frame, prefix=BRANCH_PREFIX)
@@ -294,6 +338,7 @@ def build_scene(cfg: ExperimentConfig) -> Scene:
         branch_base_in_base_m=np.array(cfg.scene.branch_base_in_base_m, dtype=float),
         grasp_offset_m=cfg.scene.grasp_offset_m,
         joint_names=ARM_JOINTS,
+        rest_vertices_in_base=None if rest_vertices_in_base is None else np.array(rest_vertices_in_base),
     )
 
 

@@ -18,27 +18,6 @@ from branchbench.config import SensingConfig
 _NOISE_BLOCK = 4096  # noise samples drawn per Generator call (speed; the stream is still deterministic)
 
 
-def exceeds_threshold(force_n: np.ndarray, threshold_n: float, mode: str) -> np.ndarray | bool:
-    """The force test that triggers replanning.
-
-    Args:
-        force_n: Force (3,) or forces (n, 3) [N].
-        threshold_n: Bound [N].
-        mode: ``"per_axis"`` (any |F_i| > bound, the paper's "between -40 N and 40 N") or ``"norm"``
-            (|F| > bound). The paper's code compares ``norm(F[1] > 40)``, a boolean, so only positive
-            forces on one axis triggered there; this is the intended test.
-
-    Returns:
-        A bool for one force, a bool array (n,) for many.
-    """
-    f = np.asarray(force_n, dtype=float)
-    if mode == "per_axis":
-        return np.any(np.abs(f) > threshold_n, axis=-1)
-    if mode == "norm":
-        return np.linalg.norm(f, axis=-1) > threshold_n
-    raise ValueError(f"threshold mode {mode!r}: valid modes are 'per_axis', 'norm'")
-
-
 class ForceSensor:
     """Stateful wrist sensor model. One :meth:`sample` call per sensor period.
 

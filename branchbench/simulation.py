@@ -23,16 +23,17 @@ import numpy as np
 
 from branchbench.config import ExperimentConfig
 from branchbench.errors import SimulationError, SolverError
+from branchbench.force_stop import ForceStop, force_level
 from branchbench.kinematics import Kinematics, matrix_to_quat_xyzw, quat_xyzw_to_matrix
-from branchbench.scene import Scene, build_scene, check_warnings
-from branchbench.sensing import ForceSensor, exceeds_threshold
+from branchbench.scene import Scene, SceneIds, build_scene, check_warnings, rod_vertices_on_curve
+from branchbench.sensing import ForceSensor
 from branchbench.servo import PoseServo, WaypointFollower
 
 if TYPE_CHECKING:
     from branchbench.log import TrialLog
     from branchbench.model import BranchModel
 
-FollowStatus = Literal["done", "force", "slip", "timeout", "stuck", "error"]
+FollowStatus = Literal["done", "goal", "force", "slip", "timeout", "stuck", "error"]
 #: Samples buffered before they are written to the trial log (1 s at the FT300's 100 Hz).
 _LOG_EVERY_SAMPLES = 100
 SENSOR_FRAME = "tool0"  # the FT300 sits on the flange: sensor frame = tool0
@@ -119,6 +120,20 @@ class _Recorder:
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.empty_like(a)]))
 
+    def store(self, d: mujoco.MjData, ids: SceneIds, wrench: np.ndarray, R_sensor: np.ndarray) -> None:
+        """Append one sample: the sensor reading and the state it was taken in."""
+        i = self.n
+        self.t[i] = d.time
+        self.wrench[i] = wrench
+        self.R_sensor[i] = R_sensor
+        self.p_grasp[i] = d.site_xpos[ids.grasp_site]
+        self.p_tool[i] = d.xpos[ids.tool_body]
+        self.q_tool[i] = d.xquat[ids.tool_body]
+        self.q[i] = d.qpos[ids.arm_qpos]
+        self.qd[i] = d.qvel[ids.arm_dof]
+        self.effort[i] = d.actuator_force[ids.arm_actuators]
+        self.n += 1
+
 
 class Simulation:
     """UR5 + branch simulation, built once, reset per trial.
@@ -167,9 +182,16 @@ class Simulation:
         return round(k)
 
     @classmethod
-    def build(cls, cfg: ExperimentConfig, rng: np.random.Generator) -> Simulation:
-        """Build the scene and the controllers once. ``rng`` drives the sensor noise."""
-        return cls(cfg, build_scene(cfg), rng)
+    def build(
+        cls, cfg: ExperimentConfig, rng: np.random.Generator, rest_vertices_in_base: np.ndarray | None = None
+    ) -> Simulation:
+        """Build the scene and the controllers once. ``rng`` drives the sensor noise.
+
+        ``rest_vertices_in_base`` (n_vertices, 3) [m] is the branch's stress-free shape (one simulation per
+        start when ``branch.rest_shape = "start"``, see :func:`branchbench.scene.rod_vertices_on_curve`);
+        None compiles the straight branch.
+        """
+        return cls(cfg, build_scene(cfg, rest_vertices_in_base), rng)
 
     # ------------------------------------------------------------------ state accessors
     @property
@@ -259,8 +281,8 @@ class Simulation:
         )
 
     # ------------------------------------------------------------------ start
-    def _rod_in_model_shape(self, p_grasp_in_base: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
-        """Rod vertices (n, 3) and model curve (K, 3) for the grasp point, in the base frame."""
+    def _model_shape(self, p_grasp_in_base: np.ndarray) -> tuple[np.ndarray, str]:
+        """The paper model's (straight-rest) curve (K, 3) for the grasp point, base frame, and its zone."""
         from branchbench.model import BranchModel
 
         if self._branch_model is None:
@@ -269,37 +291,43 @@ class Simulation:
         rel = np.asarray(p_grasp_in_base, dtype=float) - base
         horiz = math.hypot(rel[0], rel[1])
         u = rel[:2] / horiz if horiz > 1e-9 else np.array([1.0, 0.0])
-        L = self.cfg.branch.grasp_arc_length_m
-        shape = self._branch_model.solve(horiz, rel[2], L)
+        shape = self._branch_model.solve(horiz, rel[2], self.cfg.branch.grasp_arc_length_m)
         if not shape.ok:
             raise SolverError(
                 f"branch model has no shape for the grasp point {np.round(p_grasp_in_base, 4).tolist()}: "
                 f"{shape.reason}"
             )
         pts = np.asarray(shape.points)  # (K, 2) [m]
-        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        s_curve = np.concatenate([[0.0], np.cumsum(seg)]) * (L / max(seg.sum(), 1e-12))
-        s_v = self.scene.geometry.arc_length_m
-        xz = np.empty((len(s_v), 2))
-        inside = s_v <= L
-        xz[inside, 0] = np.interp(s_v[inside], s_curve, pts[:, 0])
-        xz[inside, 1] = np.interp(s_v[inside], s_curve, pts[:, 1])
-        g = self.scene.geometry.grasp_vertex
-        xz[g] = pts[-1]
-        # Beyond the grasp point the free tip continues straight along the end tangent.
-        tangent = pts[-1] - pts[-2]
-        tangent /= np.linalg.norm(tangent)
-        xz[~inside] = pts[-1] + (s_v[~inside] - L)[:, None] * tangent
+        lifted = base + pts[:, :1] * np.array([u[0], u[1], 0.0]) + pts[:, 1:2] * np.array([0.0, 0.0, 1.0])
+        return lifted, shape.zone
 
-        def lift(a: np.ndarray) -> np.ndarray:
-            return base + a[:, :1] * np.array([u[0], u[1], 0.0]) + a[:, 1:2] * np.array([0.0, 0.0, 1.0])
-
-        return lift(xz), lift(pts), shape.zone
+    def _place_rod(self, p_grasp_in_base: np.ndarray) -> tuple[np.ndarray, str]:
+        """Put the rod at the start: its compiled rest shape, or (straight rest) on the model's curve."""
+        model_pts, zone = self._model_shape(p_grasp_in_base)
+        rest = self.scene.rest_vertices_in_base
+        if rest is not None:
+            g = self.scene.geometry.grasp_vertex
+            if np.linalg.norm(rest[g] - p_grasp_in_base) > 1e-3:
+                raise SimulationError(
+                    "this simulation's branch is at rest with its grasp point at "
+                    f"{np.round(rest[g], 4).tolist()}"
+                    f", not at the start {np.round(p_grasp_in_base, 4).tolist()}: build one per start"
+                )
+            return model_pts, zone  # qpos0 is the compiled (rest) shape
+        verts = rod_vertices_on_curve(model_pts, self.scene.geometry, self.cfg.branch.grasp_arc_length_m)
+        ids = self.scene.ids
+        for i in self._free:
+            self.data.qpos[ids.vertex_qpos[i]] = verts[i] - self._vertex_body_pos0[i]
+        return model_pts, zone
 
     def reset_to_start(
         self, p_grasp_in_base: np.ndarray, quat_xyzw: np.ndarray, *, rng: np.random.Generator | None = None
     ) -> StartState:
         """Place arm and rod at the start, grasp, settle ``campaign.settle_s`` and tare. Deterministic.
+
+        With ``branch.rest_shape = "start"`` the rod is compiled at rest in this start's shape (it is then at
+        rest where it is grasped); with ``"straight"`` a straight rod is placed, preloaded, on the model's
+        shape for the grasp point.
 
         Args:
             p_grasp_in_base: Grasp point (3,) [m].
@@ -308,49 +336,51 @@ class Simulation:
 
         Raises:
             SolverError: IK or the branch model fails for this start.
-            SimulationError: MuJoCo warning during the settle.
+            SimulationError: MuJoCo warning during the settle, or a rest-shape simulation used at another
+                start.
         """
         m, d, ids = self.model, self.data, self.scene.ids
+        p_start = np.asarray(p_grasp_in_base, dtype=float)
         mujoco.mj_resetData(m, d)
         self._set_grasp(False)
         self.sensor.reset(rng)
-        p_tool, R = self.tool_target(p_grasp_in_base, quat_xyzw)
+        p_tool, R = self.tool_target(p_start, quat_xyzw)
         q = self.kin.ik(p_tool[0], R[0], self._q_seed)
         d.qpos[ids.arm_qpos] = q
         d.ctrl[ids.arm_actuators] = q
-        verts, model_pts, zone = self._rod_in_model_shape(np.asarray(p_grasp_in_base, dtype=float))
-        for i in self._free:
-            d.qpos[ids.vertex_qpos[i]] = verts[i] - self._vertex_body_pos0[i]
+        model_pts, zone = self._place_rod(p_start)
         mujoco.mj_forward(m, d)
         self._set_grasp(True)
-        # Settle with the pose servo holding the start pose, as the real arm holds its commanded pose: it
-        # takes out the joints' compliance under the branch's preload.
-        self.servo.reset(q)
-        n_ticks = max(1, round(self.cfg.campaign.settle_s / (self.dt_s * self.steps_per_control)))
-        for _ in range(n_ticks):
-            self.servo.step(d.qpos[ids.arm_qpos], p_tool[0], R[0])
-            d.ctrl[ids.arm_actuators] = self.servo.q_cmd
-            mujoco.mj_step(m, d, self.steps_per_control)
-            check_warnings(d, d.time)
+        self._settle(q, p_tool[0], R[0])
         R_s = d.site_xmat[ids.sensor_site].reshape(3, 3)
         self.sensor.tare(self._raw_wrench(), R_s)
         self._started = True
         self._last_sample_t = None
         rod = d.flexvert_xpos.copy()
         g = self.scene.geometry.grasp_vertex
-        dists = _distance_to_polyline(rod[: g + 1], model_pts)
-        p_t, q_t = self.tool_pose
         return StartState(
             t_s=float(d.time),
             q_rad=d.qpos[ids.arm_qpos].copy(),
             p_grasp_in_base=self.p_grasp_in_base,
-            quat_xyzw=q_t,
+            quat_xyzw=self.tool_pose[1],
             rod_vertices_in_base=rod,
             model_points_in_base=model_pts,
-            shape_error_m=float(dists.max()),
+            shape_error_m=float(_distance_to_polyline(rod[: g + 1], model_pts).max()),
             grasp_force_true_n=self.grasp_force_true_n(),
             zone=zone,
         )
+
+    def _settle(self, q: np.ndarray, p_tool: np.ndarray, R_tool: np.ndarray) -> None:
+        """Hold the start pose with the pose servo for ``campaign.settle_s``, as the real arm holds its
+        commanded pose: it takes out the joints' compliance under any preload."""
+        m, d, ids = self.model, self.data, self.scene.ids
+        self.servo.reset(q)
+        n_ticks = max(1, round(self.cfg.campaign.settle_s / (self.dt_s * self.steps_per_control)))
+        for _ in range(n_ticks):
+            self.servo.step(d.qpos[ids.arm_qpos], p_tool, R_tool)
+            d.ctrl[ids.arm_actuators] = self.servo.q_cmd
+            mujoco.mj_step(m, d, self.steps_per_control)
+            check_warnings(d, d.time)
 
     def _log_samples(self, log: TrialLog, rec: _Recorder, lo: int, hi: int) -> None:
         """Write recorded samples [lo, hi) as wrench, tool and grasp poses and joint states."""
@@ -371,213 +401,245 @@ class Simulation:
         p_grasp_in_base: np.ndarray,
         quat_xyzw: np.ndarray,
         *,
-        stop_on_force: bool,
         time_limit_s: float,
-        log: TrialLog | None = None,
+        force_stop: ForceStop | None = None,
         goal_m: np.ndarray | None = None,
         goal_radius_m: float | None = None,
+        log: TrialLog | None = None,
         record_qpos_hz: float | None = None,
-        force_stop_from_n: float | None = None,
     ) -> FollowResult:
         """Servo through grasp-point waypoints from the current state (no reset).
 
-        Ends with status ``done`` (last waypoint reached, or the grasp point inside the goal region when
-        ``goal_m`` is given), ``force`` (force test true and ``stop_on_force``), ``slip`` (grasp force above
-        ``branch.slip_force_n``; ``branch.slip_record_s`` more is simulated with the arm still, to record the
-        force drop), ``timeout`` (``time_limit_s`` of simulated time in this call, or a waypoint time-out),
-        ``stuck`` (no progress towards a waypoint for ``servo.stuck_time_s``) or ``error`` (MuJoCo warning;
-        the reason names it).
+        Ends with status ``done`` (last waypoint reached), ``goal`` (the grasp point entered the goal region
+        with the branch held: the arm stops there), ``force`` (``force_stop`` fired), ``slip`` (grasp force above ``branch.slip_force_n``;
+        ``branch.slip_record_s`` more is simulated with the arm still, to record the force drop),
+        ``timeout`` (``time_limit_s`` of simulated time in this call, or a waypoint time-out), ``stuck`` (no
+        progress towards a waypoint for ``servo.stuck_time_s``) or ``error`` (MuJoCo warning; the reason
+        names it).
 
         Args:
             p_grasp_in_base: Grasp-point waypoints (n, 3) [m].
             quat_xyzw: Gripper (tool0) orientations (n, 4).
-            stop_on_force: Stop when the force test (``sensing.threshold_n`` / ``threshold_mode``) trips.
             time_limit_s: Simulated time budget of this call [s].
-            log: When given, wrench, poses and joint states are written to it at the end of the call,
-                events as they happen.
+            force_stop: The trial's force stop (tested at every sensor sample); None: never stop on force.
             goal_m: Goal of the grasp point (3,) [m]; with ``goal_radius_m`` ends the call on arrival.
             goal_radius_m: Goal region radius [m].
+            log: When given, wrench, poses and joint states are streamed to it, events as they happen.
             record_qpos_hz: When given, store qpos snapshots at this rate for video rendering.
-            force_stop_from_n: After a replan the path starts where the force was high. When given, the
-                force stop is disarmed until the force test has been false once, and meanwhile trips only
-                if a force component (or the norm, per ``threshold_mode``) exceeds this level [N].
         """
         if not self._started:
             raise SimulationError("follow() called before reset_to_start()")
-        wall0 = time.perf_counter()
-        cfg = self.cfg
-        m, d, ids = self.model, self.data, self.scene.ids
         p_way = np.atleast_2d(np.asarray(p_grasp_in_base, dtype=float))
         q_way = np.atleast_2d(np.asarray(quat_xyzw, dtype=float))
         if p_way.shape[1] != 3 or q_way.shape != (len(p_way), 4) or len(p_way) < 1:
             raise SimulationError(f"waypoints must be (n, 3) and (n, 4), got {p_way.shape} and {q_way.shape}")
-        p_tool, R_tool = self.tool_target(p_way, q_way)
-        self.servo.reset(self.servo.q_cmd if self._grasp_on else d.qpos[ids.arm_qpos])
-        follower = WaypointFollower(self.servo, cfg.servo, p_tool, R_tool, float(d.time))
-        goal = None if goal_m is None or goal_radius_m is None else np.asarray(goal_m, dtype=float)
-        radius = float(goal_radius_m) if goal_radius_m is not None else 0.0
+        goal = None
+        if goal_m is not None and goal_radius_m is not None:
+            goal = (np.asarray(goal_m, dtype=float), float(goal_radius_m))
+        run = _FollowRun(self, p_way, q_way, time_limit_s, force_stop, goal, log, record_qpos_hz)
+        return run.execute()
 
-        t0 = float(d.time)
-        spc, sps = self.steps_per_control, self.steps_per_sample
-        max_steps = max(1, round(time_limit_s / self.dt_s))
-        thr, mode = cfg.sensing.threshold_n, cfg.sensing.threshold_mode
-        n_est = int(time_limit_s * cfg.sensing.rate_hz) + 2
-        rec = _Recorder(min(n_est, 20_000) + int(cfg.branch.slip_record_s * cfg.sensing.rate_hz) + 2)
-        frames: list[np.ndarray] = []
-        frame_t: list[float] = []
-        steps_per_frame = max(1, round(1.0 / (record_qpos_hz * self.dt_s))) if record_qpos_hz else 0
 
-        status: FollowStatus | None = None
-        reason = ""
-        above = 0
-        peak_grasp = 0.0
-        k = 0
-        next_ctrl = 0
-        # Keep the sensor's 100 Hz grid across calls: a replan continues one period after the last sample
-        # (no duplicate sample at the hand-over).
-        next_sample = 0
-        if self._last_sample_t is not None:
-            next_sample = max(0, round((self._last_sample_t + sps * self.dt_s - float(d.time)) / self.dt_s))
-        next_frame = 0
-        slip_until = -1
-        slipped = False
-        logged = 0  # samples already written to the log
-        armed = force_stop_from_n is None
-        disarmed_bound = float(force_stop_from_n) if force_stop_from_n is not None else np.inf
+@dataclass(frozen=True)
+class _Stop:
+    status: FollowStatus
+    reason: str
+
+
+class _FollowRun:
+    """One :meth:`Simulation.follow` call: the event loop over control ticks, sensor samples and frames.
+
+    Physics runs in batches of ``mj_step(nstep=k)`` up to the next event; the sensor's 100 Hz grid is kept
+    across calls (a replan continues one period after the last sample: no duplicate sample at the hand-over).
+    """
+
+    def __init__(
+        self,
+        sim: Simulation,
+        p_way: np.ndarray,
+        q_way: np.ndarray,
+        time_limit_s: float,
+        force_stop: ForceStop | None,
+        goal: tuple[np.ndarray, float] | None,
+        log: TrialLog | None,
+        record_qpos_hz: float | None,
+    ) -> None:
+        self.sim, self.cfg, self.log = sim, sim.cfg, log
+        self.wall0 = time.perf_counter()
+        d = sim.data
+        p_tool, R_tool = sim.tool_target(p_way, q_way)
+        sim.servo.reset(sim.servo.q_cmd if sim.grasp_on else d.qpos[sim.scene.ids.arm_qpos])
+        self.follower = WaypointFollower(sim.servo, self.cfg.servo, p_tool, R_tool, float(d.time))
+        self.force_stop, self.goal = force_stop, goal
+        self.t0 = float(d.time)
+        self.max_steps = max(1, round(time_limit_s / sim.dt_s))
+        rate = self.cfg.sensing.rate_hz
+        n_est = min(int(time_limit_s * rate) + 2, 20_000) + int(self.cfg.branch.slip_record_s * rate) + 2
+        self.rec = _Recorder(n_est)
+        self.frames: list[np.ndarray] = []
+        self.frame_t: list[float] = []
+        self.steps_per_frame = max(1, round(1.0 / (record_qpos_hz * sim.dt_s))) if record_qpos_hz else 0
+        self.k = self.next_ctrl = self.next_frame = 0
+        self.next_sample = 0
+        if sim._last_sample_t is not None:
+            self.next_sample = max(
+                0, round((sim._last_sample_t + sim.steps_per_sample * sim.dt_s - d.time) / sim.dt_s)
+            )
+        self.slip_until = -1
+        self.slipped = False
+        self.above = 0
+        self.peak_grasp = 0.0
+        self.logged = 0  # samples already written to the log
+
+    def execute(self) -> FollowResult:
+        """Run to the first stop and return the result."""
+        stop = None
+        while stop is None:
+            stop = self._events()
+            if stop is None:
+                stop = self._advance()
+        return self._finish(stop)
+
+    def _events(self) -> _Stop | None:
+        """Handle the events due at the current step: control tick, sensor sample, video frame, time limit."""
+        k = self.k
+        if k == self.next_ctrl and self.slip_until < 0:
+            stop = self._control_tick()
+            if stop is not None:
+                return stop
+        if k == self.next_sample:
+            stop = self._sample()
+            if stop is not None:
+                return stop
+            self.next_sample += self.sim.steps_per_sample
+        if self.steps_per_frame and k == self.next_frame:
+            self.frames.append(self.sim.data.qpos.copy())
+            self.frame_t.append(float(self.sim.data.time))
+            self.next_frame += self.steps_per_frame
+        if k >= self.max_steps and self.slip_until < 0:
+            return _Stop("timeout", f"time limit {self.max_steps * self.sim.dt_s:g} s reached")
+        return None
+
+    def _control_tick(self) -> _Stop | None:
+        sim, d = self.sim, self.sim.data
+        ids = sim.scene.ids
+        st = self.follower.tick(float(d.time), d.qpos[ids.arm_qpos])
+        if st != "running":
+            i, sc = self.follower.index, self.cfg.servo
+            reason = {
+                "done": "last waypoint reached",
+                "stuck": f"no progress to waypoint {i} in {sc.stuck_time_s}s",
+                "timeout": f"waypoint {i} not reached in {sc.waypoint_timeout_s} s",
+            }[st]
+            return _Stop(st, reason)
+        d.ctrl[ids.arm_actuators] = sim.servo.q_cmd
+        self.next_ctrl += sim.steps_per_control
+        return None
+
+    def _sample(self) -> _Stop | None:
+        """Take one sensor sample, stream it, and test slip, force and the goal region."""
+        sim, d, ids, rec = self.sim, self.sim.data, self.sim.scene.ids, self.rec
+        if rec.n == len(rec.t):
+            rec.grow()
+        i = rec.n
+        R_s = d.site_xmat[ids.sensor_site].reshape(3, 3)
         f_adr, t_adr = ids.force_adr, ids.torque_adr
-        tool_b, grasp_s, sens_s = ids.tool_body, ids.grasp_site, ids.sensor_site
-        arm_q, arm_d, act = ids.arm_qpos, ids.arm_dof, ids.arm_actuators
-        while True:
-            if k == next_ctrl and slip_until < 0:
-                q = d.qpos[arm_q]
-                st = follower.tick(float(d.time), q)
-                if st != "running":
-                    status, reason = (
-                        st,
-                        {
-                            "done": "last waypoint reached",
-                            "stuck": f"no progress to waypoint {follower.index} in {cfg.servo.stuck_time_s}s",
-                            "timeout": f"waypoint {follower.index} not reached in "
-                            f"{cfg.servo.waypoint_timeout_s} s",
-                        }[st],
-                    )
-                    break
-                d.ctrl[act] = self.servo.q_cmd
-                next_ctrl += spc
-            if k == next_sample:
-                if rec.n == len(rec.t):
-                    rec.grow()
-                i = rec.n
-                R_s = d.site_xmat[sens_s].reshape(3, 3)
-                w = self.sensor.sample(
-                    np.concatenate([d.sensordata[f_adr : f_adr + 3], d.sensordata[t_adr : t_adr + 3]]), R_s
-                )
-                rec.t[i] = d.time
-                rec.wrench[i] = w
-                rec.R_sensor[i] = R_s
-                rec.p_grasp[i] = d.site_xpos[grasp_s]
-                rec.p_tool[i] = d.xpos[tool_b]
-                rec.q_tool[i] = d.xquat[tool_b]
-                rec.q[i] = d.qpos[arm_q]
-                rec.qd[i] = d.qvel[arm_d]
-                rec.effort[i] = d.actuator_force[act]
-                rec.n += 1
-                if log is not None and rec.n - logged >= _LOG_EVERY_SAMPLES:
-                    # Stream to the log as we go: a killed process keeps all but the last chunk.
-                    self._log_samples(log, rec, logged, rec.n)
-                    logged = rec.n
-                f = w[:3]
-                hit = bool(exceeds_threshold(f, thr, mode))
-                armed = armed or not hit
-                above += hit
-                fg = self.grasp_force_true_n()
-                peak_grasp = max(peak_grasp, fg)
-                if slip_until >= 0:
-                    if k >= slip_until:
-                        status, reason = (
-                            "slip",
-                            f"grasp force {peak_grasp:.1f} N > {cfg.branch.slip_force_n} N",
-                        )
-                        break
-                elif self._grasp_on and fg > cfg.branch.slip_force_n:
-                    self._set_grasp(False)
-                    slipped = True
-                    slip_until = k + max(1, round(cfg.branch.slip_record_s / self.dt_s))
-                    d.ctrl[act] = d.qpos[arm_q]
-                    self.servo.reset(d.qpos[arm_q])
-                    if log is not None:
-                        log.write_event(float(d.time), "slip")
-                elif stop_on_force and hit and not armed and exceeds_threshold(f, disarmed_bound, mode):
-                    status, reason = (
-                        "force",
-                        f"force {np.round(f, 1).tolist()} N beyond {disarmed_bound:.1f} N before re-arming",
-                    )
-                    if log is not None:
-                        log.write_event(float(d.time), "force_limit")
-                    break
-                elif stop_on_force and hit and armed:
-                    status, reason = "force", f"force {np.round(f, 1).tolist()} N beyond {thr} N ({mode})"
-                    if log is not None:
-                        log.write_event(float(d.time), "force_limit")
-                    break
-                elif goal is not None and np.linalg.norm(rec.p_grasp[i] - goal) <= radius:
-                    status, reason = "done", "grasp point in the goal region"
-                    break
-                next_sample += sps
-            if steps_per_frame and k == next_frame:
-                frames.append(d.qpos.copy())
-                frame_t.append(float(d.time))
-                next_frame += steps_per_frame
-            if k >= max_steps and slip_until < 0:
-                status, reason = "timeout", f"time limit {time_limit_s} s reached"
-                break
-            nxt = min(next_ctrl if slip_until < 0 else next_sample, next_sample)
-            if steps_per_frame:
-                nxt = min(nxt, next_frame)
-            n = max(1, nxt - k)
-            mujoco.mj_step(m, d, n)
-            k += n
-            try:
-                check_warnings(d, float(d.time))
-            except SimulationError as err:
-                status, reason = "error", str(err)
-                break
+        w = sim.sensor.sample(
+            np.concatenate([d.sensordata[f_adr : f_adr + 3], d.sensordata[t_adr : t_adr + 3]]), R_s
+        )
+        rec.store(d, ids, w, R_s)
+        if self.log is not None and rec.n - self.logged >= _LOG_EVERY_SAMPLES:
+            # Stream to the log as we go: a killed process keeps all but the last chunk.
+            sim._log_samples(self.log, rec, self.logged, rec.n)
+            self.logged = rec.n
+        f = w[:3]
+        self.above += force_level(f, self.cfg.sensing.threshold_mode) > self.cfg.sensing.threshold_n
+        fg = sim.grasp_force_true_n()
+        self.peak_grasp = max(self.peak_grasp, fg)
+        return self._test_sample(f, fg, rec.p_grasp[i])
 
-        n_rec = rec.n
-        if n_rec:
-            self._last_sample_t = float(rec.t[n_rec - 1])
-        force = rec.wrench[:n_rec, :3].copy()
-        torque = rec.wrench[:n_rec, 3:].copy()
-        hold = d.ctrl[act].copy()
-        self.servo.q_cmd = hold
-        if log is not None and n_rec > logged:
-            self._log_samples(log, rec, logged, n_rec)
-        p_end = self.p_grasp_in_base
-        reached = None if goal is None else bool(np.linalg.norm(p_end - goal) <= radius)
-        if log is not None and status == "done":
+    def _test_sample(self, f: np.ndarray, grasp_force_n: float, p_grasp: np.ndarray) -> _Stop | None:
+        sim, cfg = self.sim, self.cfg
+        if self.slip_until >= 0:
+            if self.k >= self.slip_until:
+                return _Stop("slip", f"grasp force {self.peak_grasp:.1f} N > {cfg.branch.slip_force_n} N")
+            return None
+        if sim.grasp_on and grasp_force_n > cfg.branch.slip_force_n:
+            self._slip()
+            return None
+        if self.force_stop is not None and self.force_stop.trips(f):
+            if self.log is not None:
+                self.log.write_event(float(sim.data.time), "force_limit")
+            return _Stop("force", self.force_stop.describe(f))
+        if self.goal is not None and sim.grasp_on:
+            centre, radius = self.goal
+            if np.linalg.norm(p_grasp - centre) <= radius:
+                return _Stop("goal", "grasp point in the goal region")
+        return None
+
+    def _slip(self) -> None:
+        """The branch springs out of the fingers: grasp off, arm held still while the drop is recorded."""
+        sim, d, ids = self.sim, self.sim.data, self.sim.scene.ids
+        sim._set_grasp(False)
+        self.slipped = True
+        self.slip_until = self.k + max(1, round(self.cfg.branch.slip_record_s / sim.dt_s))
+        d.ctrl[ids.arm_actuators] = d.qpos[ids.arm_qpos]
+        sim.servo.reset(d.qpos[ids.arm_qpos])
+        if self.log is not None:
+            self.log.write_event(float(d.time), "slip")
+
+    def _advance(self) -> _Stop | None:
+        """Step the physics to the next event; a MuJoCo warning ends the call with status ``error``."""
+        sim, d = self.sim, self.sim.data
+        nxt = min(self.next_ctrl if self.slip_until < 0 else self.next_sample, self.next_sample)
+        if self.steps_per_frame:
+            nxt = min(nxt, self.next_frame)
+        n = max(1, nxt - self.k)
+        mujoco.mj_step(sim.model, d, n)
+        self.k += n
+        try:
+            check_warnings(d, float(d.time))
+        except SimulationError as err:
+            return _Stop("error", str(err))
+        return None
+
+    def _finish(self, stop: _Stop) -> FollowResult:
+        sim, d, rec, log = self.sim, self.sim.data, self.rec, self.log
+        n = rec.n
+        if n:
+            sim._last_sample_t = float(rec.t[n - 1])
+        sim.servo.q_cmd = d.ctrl[sim.scene.ids.arm_actuators].copy()  # hold where the arm was commanded
+        if log is not None and n > self.logged:
+            sim._log_samples(log, rec, self.logged, n)
+        p_end = sim.p_grasp_in_base
+        reached = None
+        if self.goal is not None:
+            reached = bool(np.linalg.norm(p_end - self.goal[0]) <= self.goal[1])
+        if log is not None and stop.status in ("done", "goal"):
             # Failures are the trial's to report (it knows the outcome); physical events are logged here.
             log.write_event(float(d.time), "goal_reached" if reached else "plan_end")
+        force = rec.wrench[:n, :3].copy()
         return FollowResult(
-            status=status or "error",
-            reason=reason,
-            t_start_s=t0,
+            status=stop.status,
+            reason=stop.reason,
+            t_start_s=self.t0,
             t_end_s=float(d.time),
             p_grasp_in_base=p_end,
-            quat_xyzw=self.tool_pose[1],
-            peak_force_n=np.abs(force).max(axis=0) if n_rec else np.zeros(3),
-            peak_force_norm_n=float(np.linalg.norm(force, axis=1).max()) if n_rec else 0.0,
-            time_above_threshold_s=above / cfg.sensing.rate_hz,
-            executed_path_in_base=rec.p_grasp[:n_rec].copy(),
-            force_t_s=rec.t[:n_rec].copy(),
+            quat_xyzw=sim.tool_pose[1],
+            peak_force_n=np.abs(force).max(axis=0) if n else np.zeros(3),
+            peak_force_norm_n=float(np.linalg.norm(force, axis=1).max()) if n else 0.0,
+            time_above_threshold_s=self.above / self.cfg.sensing.rate_hz,
+            executed_path_in_base=rec.p_grasp[:n].copy(),
+            force_t_s=rec.t[:n].copy(),
             force_n=force,
-            force_in_base_n=np.einsum("nij,nj->ni", rec.R_sensor[:n_rec], force),
-            torque_nm=torque,
-            steps=k,
-            waypoints_reached=follower.index,
-            slipped=slipped,
-            grasp_force_true_n=peak_grasp,
+            force_in_base_n=np.einsum("nij,nj->ni", rec.R_sensor[:n], force),
+            torque_nm=rec.wrench[:n, 3:].copy(),
+            steps=self.k,
+            waypoints_reached=self.follower.index,
+            slipped=self.slipped,
+            grasp_force_true_n=self.peak_grasp,
             reached_goal=reached,
-            wall_time_s=time.perf_counter() - wall0,
-            qpos_t_s=np.array(frame_t),
-            qpos_frames=np.array(frames) if frames else np.zeros((0, m.nq)),
+            wall_time_s=time.perf_counter() - self.wall0,
+            qpos_t_s=np.array(self.frame_t),
+            qpos_frames=np.array(self.frames) if self.frames else np.zeros((0, sim.model.nq)),
         )
