@@ -273,8 +273,9 @@ def _prebuild_cache(cfg: ExperimentConfig) -> None:
     from branchbench.rig import TrialRig
 
     rig = TrialRig(cfg)
-    for start_task in rig.task.starts:
-        rig.safety_map(start_task)
+    if rig.task_error is None:
+        for start_task in rig.task.starts:
+            rig.safety_map(start_task)
 
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from branchbench.config import ExperimentConfig
+from branchbench.errors import BranchbenchError, NoPlanError
 from branchbench.task import StartTask, TaskGeometry, build_task
 
 if TYPE_CHECKING:
@@ -42,7 +43,13 @@ class TrialRig:
 
         self.cfg = cfg
         self.model = model or BranchModel(cfg.model)
-        self.task: TaskGeometry = build_task(cfg, self.model)
+        # A task with no natural pose (a start or the goal out of the branch's reach) is no reason to stop a
+        # campaign: every trial of it is recorded with the reason (no-plan for the goal, error otherwise).
+        self.task_error: BranchbenchError | None = None
+        try:
+            self.task: TaskGeometry = build_task(cfg, self.model)
+        except BranchbenchError as err:
+            self.task_error = err
         self._maps: dict[tuple[float, ...], SafetyMap] = {}
         self._planners: dict[tuple[str, tuple[float, ...]], Planner] = {}
         self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
@@ -117,8 +124,14 @@ class TrialRig:
 
     def run(self, spec: TrialSpec, log: TrialLog | None = None) -> TrialResult:
         """Run one trial of the campaign (its branch jitter drawn from the spec's seed)."""
-        from branchbench.trial import jittered_config, run_trial, trial_streams
+        from branchbench.trial import jittered_config, run_trial, trial_streams, unstarted_result
 
+        if self.task_error is not None:
+            outcome = "no-plan" if isinstance(self.task_error, NoPlanError) else "error"
+            reason = str(self.task_error) if outcome == "no-plan" else f"{type(self.task_error).__name__}: "
+            return unstarted_result(
+                self.cfg, spec, outcome, reason + ("" if outcome == "no-plan" else str(self.task_error))
+            )
         branch_rng, _, _ = trial_streams(spec)
         tcfg = jittered_config(self.cfg, branch_rng)
         start_task = self.task.start(spec.start)

@@ -72,6 +72,7 @@ class FollowResult:
     peak_force_norm_n: float  # max |F| [N]
     time_above_threshold_s: float  # time the force test was true [s]
     executed_path_in_base: np.ndarray  # (m, 3) grasp point at each sensor sample [m]
+    tool_quat_xyzw: np.ndarray  # (m, 4) tool0 (sensor) orientation at each sensor sample
     force_t_s: np.ndarray  # (m,) sample times [s]
     force_n: np.ndarray  # (m, 3) tared filtered force, sensor frame [N]
     force_in_base_n: np.ndarray  # (m, 3) the same force in base-frame axes [N]
@@ -411,11 +412,11 @@ class Simulation:
         """Servo through grasp-point waypoints from the current state (no reset).
 
         Ends with status ``done`` (last waypoint reached), ``goal`` (the grasp point entered the goal region
-        with the branch held: the arm stops there), ``force`` (``force_stop`` fired), ``slip`` (grasp force above ``branch.slip_force_n``;
-        ``branch.slip_record_s`` more is simulated with the arm still, to record the force drop),
-        ``timeout`` (``time_limit_s`` of simulated time in this call, or a waypoint time-out), ``stuck`` (no
-        progress towards a waypoint for ``servo.stuck_time_s``) or ``error`` (MuJoCo warning; the reason
-        names it).
+        with the branch held: the arm stops there), ``force`` (``force_stop`` fired), ``slip`` (grasp force
+        above ``branch.slip_force_n``; ``branch.slip_record_s`` more is simulated with the arm still, to
+        record the force drop), ``timeout`` (``time_limit_s`` of simulated time in this call, or a waypoint
+        time-out), ``stuck`` (no progress towards a waypoint for ``servo.stuck_time_s``) or ``error``
+        (MuJoCo warning; the reason names it).
 
         Args:
             p_grasp_in_base: Grasp-point waypoints (n, 3) [m].
@@ -630,6 +631,7 @@ class _FollowRun:
             peak_force_norm_n=float(np.linalg.norm(force, axis=1).max()) if n else 0.0,
             time_above_threshold_s=self.above / self.cfg.sensing.rate_hz,
             executed_path_in_base=rec.p_grasp[:n].copy(),
+            tool_quat_xyzw=rec.q_tool[:n][:, [1, 2, 3, 0]].copy(),
             force_t_s=rec.t[:n].copy(),
             force_n=force,
             force_in_base_n=np.einsum("nij,nj->ni", rec.R_sensor[:n], force),

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from branchbench.config import ExperimentConfig
-from branchbench.errors import SolverError
+from branchbench.errors import NoPlanError, SolverError
 from branchbench.kinematics import matrix_to_quat_xyzw, quat_xyzw_to_matrix
 from branchbench.model import BranchModel, BranchShape
 
@@ -247,11 +247,13 @@ def build_task(cfg: ExperimentConfig, model: BranchModel | None = None) -> TaskG
     its straight-rest solution at each start, whatever ``model.rest`` says.
 
     Raises:
+        NoPlanError: the goal is out of the branch's reach.
         SolverError: the model has no shape at a start or at the goal.
     """
     model = model or BranchModel(cfg.model)
     t = cfg.task
     goal = np.asarray(cfg.campaign.goal_m, dtype=float)
+    _check_goal_in_reach(cfg, goal)
     n_tool = _unit(np.asarray(t.flower_normal_in_tool, dtype=float))
     rests = [rest_branch(model, cfg, i + 1, np.asarray(p)) for i, p in enumerate(cfg.campaign.starts_m)]
     R_nat = [_natural_goal_rotation(model, cfg, r) for r in rests]
@@ -306,6 +308,18 @@ def _start_task(cfg: ExperimentConfig, task: TaskGeometry, rest: RestBranch, R_n
 
 
 # ----------------------------------------------------------------------------------------------- helpers
+def _check_goal_in_reach(cfg: ExperimentConfig, goal: np.ndarray) -> None:
+    """A goal the branch cannot reach has no natural pose, and no plan (raised as the planner would)."""
+    base = np.asarray(cfg.scene.branch_base_in_base_m, dtype=float)
+    L = cfg.branch.grasp_arc_length_m
+    dist = float(np.linalg.norm(goal - base))
+    if dist > L:
+        raise NoPlanError(
+            f"no plan: goal {np.round(goal, 4).tolist()} is out of the branch's reach: {dist:.3f} m from the "
+            f"branch base, arc length L = {L} m"
+        )
+
+
 def _with_start_quat(rest: RestBranch, quat_xyzw: np.ndarray) -> RestBranch:
     return RestBranch(
         rest.start,

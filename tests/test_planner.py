@@ -38,8 +38,12 @@ def planners(cfg: ExperimentConfig, smap: SafetyMap) -> dict[str, Planner]:
     return {v: Planner.from_config(cfg, smap, variant=v) for v in ("baseline", "informed", "force-aware")}
 
 
+#: A gripper orientation for the planner tests (tool0 z forward, x down); plans only carry it.
+QUAT = np.array([0.0, 0.70710678, 0.0, 0.70710678])
+
+
 def _quat(cfg: ExperimentConfig) -> np.ndarray:
-    return np.array(cfg.campaign.start_quat_xyzw)
+    return QUAT
 
 
 def _check_points(plan: Plan, cfg: ExperimentConfig) -> np.ndarray:
@@ -105,12 +109,14 @@ def test_baseline_stays_in_box_and_reaches_goal(cfg: ExperimentConfig, planners:
 
 def test_orientations_slerp_from_start_to_goal(cfg: ExperimentConfig, planners: dict[str, Planner]) -> None:
     q_start = np.array([0.0, 0.0, 0.0, 1.0])
-    plan = planners["informed"].plan(cfg.campaign.starts_m[2], q_start, np.random.default_rng(0))
+    plan = planners["informed"].plan(
+        cfg.campaign.starts_m[2], q_start, np.random.default_rng(0), quat_goal_xyzw=QUAT
+    )
     q = plan.quat_xyzw
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)  # unit, to rounding
     assert np.array_equal(q[0], q_start)
-    total = quat_angle_rad(q_start, np.array(cfg.campaign.goal_quat_xyzw))
-    assert quat_angle_rad(q[-1], np.array(cfg.campaign.goal_quat_xyzw)) < 1e-9  # ends at the goal's
+    total = quat_angle_rad(q_start, QUAT)
+    assert quat_angle_rad(q[-1], QUAT) < 1e-9  # ends at the goal's
     # Constant rotation per metre of path: angle step / distance step is total angle / length (1e-6 rad/m:
     # float rounding of short steps).
     ds = np.linalg.norm(np.diff(plan.p_grasp_in_base, axis=0), axis=1)

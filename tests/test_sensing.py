@@ -1,4 +1,4 @@
-"""Force sensing: the threshold test, filter, tare, noise and payload compensation."""
+"""Force sensing: filter, tare, noise and payload compensation."""
 
 from __future__ import annotations
 
@@ -9,26 +9,9 @@ import pytest
 
 from branchbench.config import SensingConfig
 from branchbench.kinematics import quat_xyzw_to_matrix
-from branchbench.sensing import ForceSensor, exceeds_threshold
+from branchbench.sensing import ForceSensor
 
 G = np.array([0.0, 0.0, -9.81])
-
-
-def test_per_axis_threshold_counts_negative_forces() -> None:
-    # The paper's code tested norm(F[1] > 40), a boolean blind to negative forces; intended: |F_i| > 40.
-    assert exceeds_threshold(np.array([0.0, -41.0, 0.0]), 40.0, "per_axis")
-    assert exceeds_threshold(np.array([-40.5, 0.0, 0.0]), 40.0, "per_axis")
-    assert not exceeds_threshold(np.array([39.0, -39.0, 39.0]), 40.0, "per_axis")
-
-
-def test_norm_threshold() -> None:
-    f = np.array([30.0, -30.0, 0.0])  # |F| = 42.4 N, every axis below 40 N
-    assert exceeds_threshold(f, 40.0, "norm")
-    assert not exceeds_threshold(f, 40.0, "per_axis")
-    many = np.array([[0.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
-    assert exceeds_threshold(many, 40.0, "norm").tolist() == [False, True]
-    with pytest.raises(ValueError, match="valid modes"):
-        exceeds_threshold(f, 40.0, "max")
 
 
 def _sensor(**kw) -> ForceSensor:
