@@ -223,6 +223,72 @@ def report(placements: list[Placement], top: int = 12) -> None:
         )
 
 
+# ------------------------------------------------------------------------------------ simulation check
+def _straight(sim, st, end: np.ndarray, cfg: ExperimentConfig, goal_stop: bool):  # noqa: ANN001, ANN202
+    sim.reset_to_start(st.rest.p_start_in_base, st.rest.quat_start_xyzw)
+    path = np.linspace(st.rest.p_start_in_base, end, 25)
+    quats = slerp_along_path(path, st.rest.quat_start_xyzw, st.quat_goal_xyzw)
+    goal = np.array(cfg.campaign.goal_m) if goal_stop else None
+    return sim.follow(path, quats, time_limit_s=120.0, goal_m=goal, goal_radius_m=cfg.planner.goal_radius_m)
+
+
+def _region_probe(rig, st, cfg: ExperimentConfig, n_best: int = 6) -> np.ndarray:  # noqa: ANN001
+    """Goal-region points to check in the simulation: the model's ``n_best`` least-loaded of the full probe,
+    plus every third point of it (the model is good to ~10 %, so its minimum is near the true one)."""
+    goal, R = np.array(cfg.campaign.goal_m), cfg.planner.goal_radius_m
+    ball = goal_ball_points(goal, R)
+    base, L = np.array(cfg.scene.branch_base_in_base_m), cfg.branch.grasp_arc_length_m
+    fm = WristForceModel(
+        rig.model, base, L, clamped=cfg.branch.grasp == "clamped", rest_coeffs=st.rest.rest_coeffs
+    )
+    loads = _loads(fm, ball, np.tile(st.quat_goal_xyzw, (len(ball), 1)), 1.0)
+    pick = sorted(set(np.argsort(loads)[:n_best].tolist()) | set(range(1, len(ball), 3)))
+    return ball[pick]
+
+
+def confirm(cfg: ExperimentConfig, plan_seed: int, plans: int) -> list[dict[str, float]]:
+    """Rules (a)-(c) in the simulation, per start (README's calibration table)."""
+    from branchbench.rig import TrialRig
+    from branchbench.trial import TrialSpec, trial_seed
+
+    rig = TrialRig(cfg)
+    goal = np.array(cfg.campaign.goal_m)
+    base, L = np.array(cfg.scene.branch_base_in_base_m), cfg.branch.grasp_arc_length_m
+    rows = []
+    for st in rig.task.starts:
+        sim = rig.simulation(st)
+        state = sim.reset_to_start(st.rest.p_start_in_base, st.rest.quat_start_xyzw)
+        seg = _straight(sim, st, goal, cfg, goal_stop=True)
+        centre = _straight(sim, st, goal, cfg, goal_stop=False)
+        region = [_straight(sim, st, p, cfg, goal_stop=False) for p in _region_probe(rig, st, cfg)]
+        least = min(float(np.abs(r.force_n[-1]).max()) for r in region if r.status == "done")
+        out = goal + (goal - base) / np.linalg.norm(goal - base) * 0.25 * L
+        pull = _straight(sim, st, out, cfg, goal_stop=False)
+        slip_at = float(np.linalg.norm(pull.p_grasp_in_base - base) - L)
+        informed = []
+        for k in range(plans):
+            spec = TrialSpec("informed", st.rest.start, k + 1, trial_seed(plan_seed, st.rest.start, k + 1))
+            r = rig.run(spec)
+            informed.append(max(r.peak_fx_n, r.peak_fy_n, r.peak_fz_n))
+        rows.append(
+            {
+                "start": st.rest.start,
+                "start_force_n": float(state.grasp_force_true_n),
+                "segment_peak_n": float(np.abs(seg.force_n).max()),
+                "goal_centre_load_n": float(np.abs(centre.force_n[-1]).max()),
+                "goal_region_least_load_n": least,
+                "slipped_beyond_reach_m": slip_at if pull.slipped else math.nan,
+                "informed_peak_median_n": float(np.median(informed)),
+                "informed_peak_max_n": float(np.max(informed)),
+            }
+        )
+        print(rows[-1], flush=True)
+    worst = max(r["goal_region_least_load_n"] for r in rows)
+    e_a = cfg.branch.youngs_modulus_pa * (cfg.sensing.threshold_n - MARGIN_N) / worst
+    print(f"rule (a) in the simulation: E <= {e_a / 1e9:.3f} GPa (loads scale with E)")
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/paper.toml")
@@ -234,9 +300,16 @@ def main() -> None:
     ap.add_argument("--plans", type=int, default=0, help="informed plans per start for the top placements")
     ap.add_argument("--plan-seed", type=int, default=7001, help="first plan seed (not the campaign's)")
     ap.add_argument("--top", type=int, default=12)
+    ap.add_argument("--confirm", action="store_true", help="check the config itself in the simulation")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     cfg = load_config(args.config)
+    if args.confirm:
+        rows = confirm(cfg, args.plan_seed, max(args.plans, 1))
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "confirm.json").write_text(json.dumps(rows, indent=1))
+        return
     grid = {k: [float(v) for v in getattr(args, k).split(",")] for k in ("x", "y", "z", "L")}
     placements = search(cfg, grid, args.max_extension)
     report(placements, args.top)
@@ -252,7 +325,8 @@ def main() -> None:
             peaks = plan_peaks(c, model, seeds)
             w = plan_window(p, peaks, cfg.sensing.threshold_n)
             print(
-                f"base {p.base} L {p.length_m}: plan window {w['window']:.2f}, E_a <= {w['e_max_a'] / 1e9:.2f}, "
+                f"base {p.base} L {p.length_m}: plan window {w['window']:.2f}, "
+                f"E_a <= {w['e_max_a'] / 1e9:.2f}, "
                 f"E_c in [{w['e_min_c'] / 1e9:.2f}, {w['e_max_c'] / 1e9:.2f}] GPa; median plan peak per GPa "
                 f"{np.round(np.median(peaks, axis=1) * 1e9, 1).tolist()}"
             )

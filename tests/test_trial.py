@@ -12,9 +12,10 @@ from branchbench.cli import app
 from branchbench.config import ExperimentConfig, load_config, with_overrides
 from branchbench.log import PLAN_TOPIC, TrialLog, read_log
 from branchbench.planner import Planner
-from branchbench.safety_map import load_or_build_safety_map
+from branchbench.rig import TrialRig
 from branchbench.simulation import Simulation
-from branchbench.trial import TrialSpec, run_trial_detailed, trial_seed, trial_streams
+from branchbench.task import TaskGeometry
+from branchbench.trial import SHORT_REPLAN_M, TrialSpec, run_trial_detailed, trial_seed, trial_streams
 
 
 @pytest.fixture(scope="module")
@@ -25,26 +26,32 @@ def low_bound_cfg(tmp_path_factory: pytest.TempPathFactory) -> ExperimentConfig:
     return with_overrides(cfg, {"sensing.threshold_n": 25.0, "model.cache_dir": str(cache)})
 
 
-def _parts(cfg: ExperimentConfig) -> tuple[Simulation, Planner]:
-    smap = load_or_build_safety_map(
-        cfg.model, cfg.branch.grasp_arc_length_m, np.array(cfg.scene.branch_base_in_base_m)
-    )
-    return Simulation.build(cfg, np.random.default_rng(0)), Planner.from_config(
-        cfg, smap, variant="force-aware"
-    )
+def _parts(cfg: ExperimentConfig, start: int = 1) -> tuple[Simulation, Planner, TaskGeometry]:
+    rig = TrialRig(cfg)
+    st = rig.task.start(start)
+    return rig.simulation(st), rig.planner("force-aware", st), rig.task
 
 
 def test_force_aware_trial_replans_and_logs_every_plan(
     low_bound_cfg: ExperimentConfig, tmp_path: Path
 ) -> None:
-    sim, planner = _parts(low_bound_cfg)
+    sim, planner, task = _parts(low_bound_cfg)
     spec = TrialSpec("force-aware", 1, 1, trial_seed(low_bound_cfg.campaign.seed, 1, 1))
     with TrialLog(tmp_path / "t.mcap") as log:
-        result, follows = run_trial_detailed(low_bound_cfg, spec, sim, planner, log)
+        result, follows = run_trial_detailed(low_bound_cfg, spec, sim, planner, task, log)
     assert result.replans >= 1, result.reason
-    # Every follow but the last ended on the force test (that is what a replan is).
-    assert [f.status for f in follows[:-1]] == ["force"] * (len(follows) - 1)
-    assert len(follows) == result.replans + 1
+    # Follows alternate: a plan that ends on the force test, then the unloading retreat's steps (each a
+    # short straight follow, ended at its end or by another stop), then the replan.
+    plans = [f for f in follows if len(f.executed_path_in_base) and f.status != "done" or f is follows[-1]]
+    assert plans[-1] is follows[-1]
+    assert sum(f.status == "force" for f in follows) >= result.replans
+    assert result.retreats >= 1
+    assert 0 <= result.short_replans <= result.replans
+    assert result.median_replan_move_m >= 0.0
+    # No failure may end inside the goal region: success is declared on arrival (the paper's rule).
+    if result.outcome != "success":
+        assert result.min_goal_distance_m > low_bound_cfg.planner.goal_radius_m
+    assert SHORT_REPLAN_M == 0.01
     rec = read_log(tmp_path / "t.mcap")
     assert len(rec.paths) == result.replans + 1  # the first plan and every replan on /plan
     texts = list(rec.events["text"])
@@ -56,12 +63,17 @@ def test_force_aware_trial_replans_and_logs_every_plan(
 
 
 def test_same_seed_same_trial(low_bound_cfg: ExperimentConfig) -> None:
-    sim, planner = _parts(low_bound_cfg)
+    # The time limit counts the planner's wall time, so a trial that runs into it ends a few samples
+    # apart from run to run; a limit the trial does not reach (and a replan cap, to keep it short) makes
+    # it a pure function of the seed.
+    cfg = with_overrides(low_bound_cfg, {"campaign.time_limit_s": 400.0, "campaign.max_replans": 4})
+    sim, planner, task = _parts(cfg, 2)
     spec = TrialSpec("force-aware", 2, 1, 12345)
-    a, _ = run_trial_detailed(low_bound_cfg, spec, sim, planner)
-    b, _ = run_trial_detailed(low_bound_cfg, spec, sim, planner)
+    a, _ = run_trial_detailed(cfg, spec, sim, planner, task)
+    b, _ = run_trial_detailed(cfg, spec, sim, planner, task)
+    assert a.outcome != "timeout"
     ra, rb = a.row(), b.row()
-    for timing in ("compute_time_s", "planning_time_s"):
+    for timing in ("compute_time_s", "planning_time_s", "trial_time_s"):
         ra.pop(timing), rb.pop(timing)
     assert ra == rb
 

@@ -1,0 +1,3 @@
+from branchbench.cli import app
+
+app(prog_name="branchbench")

@@ -1,0 +1,392 @@
+"""Many trials: the (variant, start, trial) grid, executors (local processes or Dask), resume.
+
+Layout of a campaign directory::
+
+    run.json                         resolved config, its digest, campaign seed, versions, git, machine
+    trials.csv                       one row per finished trial (rewritten atomically after each trial)
+    mcap/<variant>-s<start>-t<trial>.mcap
+
+Every trial is a pure function of (config, spec): its seeds derive from the campaign seed and its
+(start, trial) numbers, so results do not depend on the worker count or the completion order, and
+rows are written sorted. Re-running the same command finishes only the missing trials.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from branchbench.atomic import write_bytes
+from branchbench.config import ExperimentConfig, config_from_dict
+from branchbench.errors import BranchbenchError, ConfigError
+from branchbench.provenance import provenance
+from branchbench.trial import OUTCOMES, VARIANT_INDEX, TrialResult, TrialSpec, trial_seed
+
+TRIALS_CSV = "trials.csv"
+RUN_JSON = "run.json"
+MCAP_DIR = "mcap"
+
+#: Progress callback: (done, total, successes per variant, {variant: finished}).
+CampaignProgress = Callable[[int, int, dict[str, int], dict[str, int]], None]
+
+
+def trial_specs(
+    cfg: ExperimentConfig,
+    variants: Sequence[str] | None = None,
+    starts: Sequence[int] | None = None,
+    trials: int | None = None,
+) -> list[TrialSpec]:
+    """Every (variant, start, trial) of the campaign, in the canonical order."""
+    c = cfg.campaign
+    variants = list(variants or c.variants)
+    for v in variants:
+        if v not in VARIANT_INDEX:
+            raise ConfigError(f"--variants: unknown variant {v!r} (valid: {', '.join(VARIANT_INDEX)})")
+    n_starts = len(c.starts_m)
+    starts = list(starts or range(1, n_starts + 1))
+    for s in starts:
+        if not 1 <= s <= n_starts:
+            raise ConfigError(f"--starts: start {s} is not in 1..{n_starts}")
+    n = trials or c.trials_per_start
+    return [
+        TrialSpec(v, s, t, trial_seed(c.seed, s, t))
+        for v in variants
+        for s in starts
+        for t in range(1, n + 1)
+    ]
+
+
+def _sort_key(row: dict[str, Any]) -> tuple[int, int, int]:
+    return VARIANT_INDEX[row["variant"]], int(row["start"]), int(row["trial"])
+
+
+def read_rows(out_dir: Path) -> list[dict[str, Any]]:
+    """Finished rows of ``trials.csv`` (empty when absent)."""
+    import pandas as pd
+
+    path = out_dir / TRIALS_CSV
+    if not path.is_file():
+        return []
+    try:
+        df = pd.read_csv(path, keep_default_na=False)
+    except (OSError, ValueError) as err:
+        raise BranchbenchError(f"{path}: unreadable trials table: {err}") from None
+    return df.to_dict("records")
+
+
+def write_rows(out_dir: Path, rows: Iterable[dict[str, Any]]) -> None:
+    """Rewrite ``trials.csv`` atomically, sorted canonically (so worker count and order do not matter)."""
+    import pandas as pd
+
+    ordered = sorted(rows, key=_sort_key)
+    df = pd.DataFrame(ordered, columns=list(TrialResult.__dataclass_fields__))
+    write_bytes(out_dir / TRIALS_CSV, df.to_csv(index=False, float_format="%.6g").encode())
+
+
+def prepare_run_dir(cfg: ExperimentConfig, out_dir: Path, fresh: bool) -> None:
+    """Create ``out_dir`` or check it belongs to this config; refuse unwritable or mismatched dirs."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / MCAP_DIR).mkdir(exist_ok=True)
+    except OSError as err:
+        raise BranchbenchError(f"{out_dir}: cannot create output directory: {err.strerror}") from None
+    if not os.access(out_dir, os.W_OK):
+        raise BranchbenchError(f"{out_dir}: output directory is not writable")
+    run = out_dir / RUN_JSON
+    for part in (out_dir / MCAP_DIR).glob("*.mcap.part"):  # trials cut short by a crash: rerun below
+        part.unlink(missing_ok=True)
+    if fresh:
+        for p in [out_dir / TRIALS_CSV, run, *(out_dir / MCAP_DIR).glob("*.mcap*")]:
+            p.unlink(missing_ok=True)
+    if run.is_file():
+        try:
+            old = json.loads(run.read_text())
+            old_cfg = config_from_dict(old["config"], source=str(run))
+        except (OSError, ValueError, KeyError) as err:
+            raise BranchbenchError(f"{run}: unreadable run record ({err}); use --fresh") from None
+        if old_cfg.trials_digest() != cfg.trials_digest():
+            raise ConfigError(
+                f"{out_dir}: holds a run of a different config (digest {old_cfg.trials_digest()[:12]} vs "
+                f"{cfg.trials_digest()[:12]}); use --fresh to start over or another --out"
+            )
+    else:
+        meta = provenance(cfg, cfg.campaign.seed, campaign_seed=cfg.campaign.seed)
+        write_bytes(run, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
+
+
+# ------------------------------------------------------------------------------------------- workers
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_context(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Per-process cache: the trial rig (task, safety maps, planners, simulations) built once per config."""
+    digest = cfg.trials_digest()
+    if _WORKER.get("digest") != digest:
+        from branchbench.rig import TrialRig
+
+        _WORKER.clear()
+        _WORKER.update(digest=digest, rig=TrialRig(cfg))
+    return _WORKER
+
+
+def run_one(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, Any]:
+    """Run one trial in this process and write its MCAP atomically; returns the CSV row."""
+    from branchbench.log import TrialLog
+
+    rig = _worker_context(cfg)["rig"]
+    final = out_dir / MCAP_DIR / f"{spec.key}.mcap"
+    tmp = final.with_suffix(".mcap.part")
+    with TrialLog(tmp) as log:
+        log.write_metadata(
+            "trial",
+            {
+                "variant": spec.variant,
+                "start": str(spec.start),
+                "trial": str(spec.trial),
+                "seed": str(spec.seed),
+                "config_digest": cfg.digest(),
+            },
+        )
+        result = rig.run(spec, log)
+    os.replace(tmp, final)
+    return result.row()
+
+
+def _run_one_safe(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, Any]:
+    """:func:`run_one`, turning any unexpected exception into an ``error`` row (the campaign goes on)."""
+    try:
+        return run_one(cfg, spec, out_dir)
+    except KeyboardInterrupt:
+        raise
+    except Exception as err:  # noqa: BLE001 (a trial must never take the campaign down)
+        return _error_row(cfg, spec, f"{type(err).__name__}: {err}")
+
+
+def _error_row(cfg: ExperimentConfig, spec: TrialSpec, reason: str) -> dict[str, Any]:
+    s = cfg.campaign.starts_m[spec.start - 1]
+    return {
+        **dict.fromkeys(TrialResult.__dataclass_fields__, float("nan")),
+        "variant": spec.variant,
+        "start": spec.start,
+        "trial": spec.trial,
+        "seed": spec.seed,
+        "start_x": s[0],
+        "start_y": s[1],
+        "start_z": s[2],
+        "success": False,
+        "outcome": "error",
+        "reason": reason.replace("\n", " ")[:300],
+        "replans": 0,
+        "slip": False,
+    }
+
+
+def _init_worker() -> None:
+    # Workers ignore Ctrl-C: the parent handles it and cancels the pool.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@dataclass(frozen=True)
+class CampaignSummary:
+    """What a call to :func:`run_campaign` did."""
+
+    out_dir: Path
+    total: int
+    skipped: int
+    ran: int
+    wall_time_s: float
+    outcomes: dict[str, int]
+
+
+def run_campaign(
+    cfg: ExperimentConfig,
+    out_dir: Path,
+    specs: Sequence[TrialSpec],
+    *,
+    workers: int | None = None,
+    executor: str = "local",
+    address: str | None = None,
+    fresh: bool = False,
+    progress: CampaignProgress | None = None,
+) -> CampaignSummary:
+    """Run every spec not already in ``out_dir/trials.csv``; resumable after Ctrl-C or SIGKILL."""
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    prepare_run_dir(cfg, out_dir, fresh)
+    rows = {
+        TrialSpec(r["variant"], int(r["start"]), int(r["trial"]), int(r["seed"])).key: r
+        for r in read_rows(out_dir)
+    }
+    todo = [s for s in specs if s.key not in rows]
+    skipped = len(specs) - len(todo)
+    wanted = {s.key for s in specs}
+    succ: dict[str, int] = {}
+    done_v: dict[str, int] = {}
+    for key, r in rows.items():
+        if key in wanted:
+            done_v[r["variant"]] = done_v.get(r["variant"], 0) + 1
+            succ[r["variant"]] = succ.get(r["variant"], 0) + bool(r["success"] in (True, "True", 1))
+    done = skipped
+    if progress:
+        progress(done, len(specs), succ, done_v)
+
+    def record(row: dict[str, Any]) -> None:
+        nonlocal done
+        key = TrialSpec(row["variant"], int(row["start"]), int(row["trial"]), int(row["seed"])).key
+        rows[key] = row
+        write_rows(out_dir, rows.values())
+        done += 1
+        v = row["variant"]
+        done_v[v] = done_v.get(v, 0) + 1
+        succ[v] = succ.get(v, 0) + bool(row["success"])
+        if progress:
+            progress(done, len(specs), succ, done_v)
+
+    workers = workers or os.cpu_count() or 1
+    if todo:
+        _prebuild_cache(cfg)  # build the dense map once here; workers only read the cache
+        if executor == "dask":
+            _run_dask(cfg, out_dir, todo, workers, address, record)
+        elif workers == 1:
+            for spec in todo:
+                record(_run_one_safe(cfg, spec, out_dir))
+        else:
+            _run_pool(cfg, out_dir, todo, workers, record)
+    counts = {o: 0 for o in OUTCOMES}
+    for key, r in rows.items():
+        if key in wanted:
+            counts[str(r["outcome"])] = counts.get(str(r["outcome"]), 0) + 1
+    return CampaignSummary(out_dir, len(specs), skipped, len(todo), time.perf_counter() - t0, counts)
+
+
+def _prebuild_cache(cfg: ExperimentConfig) -> None:
+    """Build the dense safety map(s) once in the parent so workers only read the cache."""
+    from branchbench.rig import TrialRig
+
+    rig = TrialRig(cfg)
+    for start_task in rig.task.starts:
+        rig.safety_map(start_task)
+
+
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    import multiprocessing as mp
+
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker
+    )
+
+
+def _kill_pool(pool: ProcessPoolExecutor) -> None:
+    procs = getattr(pool, "_processes", None) or {}  # private, but the only handle on the workers
+    for proc in list(procs.values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_pool(
+    cfg: ExperimentConfig,
+    out_dir: Path,
+    todo: list[TrialSpec],
+    workers: int,
+    record: Callable[[dict[str, Any]], None],
+) -> None:
+    """Process pool. A worker that dies (segfault, OOM kill) breaks the pool: its in-flight trials are then
+    re-run one at a time in a fresh process, so that only the trial that kills its process again becomes
+    an ``error`` row, and the campaign goes on with a new pool."""
+    queue = list(todo)
+    while queue:
+        suspects = _run_pool_until_broken(cfg, out_dir, queue, workers, record)
+        for spec in suspects:  # isolate: one trial per fresh process
+            solo = _new_pool(1)
+            try:
+                record(solo.submit(_run_one_safe, cfg, spec, out_dir).result())
+            except BrokenProcessPool:
+                record(
+                    _error_row(cfg, spec, "the worker process died (killed or crashed) running this trial")
+                )
+            finally:
+                _kill_pool(solo)
+
+
+def _run_pool_until_broken(
+    cfg: ExperimentConfig,
+    out_dir: Path,
+    queue: list[TrialSpec],
+    workers: int,
+    record: Callable[[dict[str, Any]], None],
+) -> list[TrialSpec]:
+    """Run ``queue`` (consumed in place) until done or the pool breaks; returns the trials in flight then."""
+    pool = _new_pool(workers)
+    pending: dict[Future[dict[str, Any]], TrialSpec] = {}
+    try:
+        # Keep at most 2 trials per worker in flight so Ctrl-C has little to cancel.
+        while queue or pending:
+            while queue and len(pending) < 2 * workers:
+                spec = queue.pop(0)
+                try:
+                    pending[pool.submit(_run_one_safe, cfg, spec, out_dir)] = spec
+                except BrokenProcessPool:  # the pool broke since the last wait(): spec never ran
+                    queue.insert(0, spec)
+                    _kill_pool(pool)
+                    return list(pending.values())
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                spec = pending.pop(fut)
+                try:
+                    row = fut.result()
+                except BrokenProcessPool:
+                    suspects = [spec, *pending.values()]
+                    _kill_pool(pool)
+                    return suspects
+                record(row)
+    except BaseException:
+        _kill_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+    return []
+
+
+def _run_dask(
+    cfg: ExperimentConfig,
+    out_dir: Path,
+    todo: list[TrialSpec],
+    workers: int,
+    address: str | None,
+    record: Callable[[dict[str, Any]], None],
+) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise BranchbenchError(
+            "the Dask executor needs dask.distributed: pip install 'branchbench[dask]'"
+        ) from None
+    cluster = None
+    if address:
+        try:
+            client = Client(address, timeout="10s")
+        except OSError as err:
+            raise BranchbenchError(f"--address {address}: cannot reach the Dask scheduler: {err}") from None
+    else:
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    try:
+        futures = [
+            client.submit(_run_one_safe, cfg, spec, out_dir, pure=False, key=spec.key) for spec in todo
+        ]
+        for fut in as_completed(futures):
+            record(fut.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,205 @@
+"""UR5 kinematics with pinocchio on the same URDF the MuJoCo scene is built from.
+
+The frame of every pose here is the URDF's ``base_link`` (which is also the MuJoCo world frame of the scene).
+The tool frame is ``tool0`` (the flange, where the FT300 is mounted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from branchbench.assets import ur5_urdf_path
+from branchbench.errors import SolverError
+
+ARM_JOINTS: tuple[str, ...] = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
+TOOL_FRAME = "tool0"
+
+
+def quat_xyzw_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit quaternion given as x, y, z, w."""
+    x, y, z, w = np.asarray(quat_xyzw, dtype=float) / np.linalg.norm(quat_xyzw)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion x, y, z, w (w >= 0) of a rotation matrix (3, 3)."""
+    import pinocchio as pin
+
+    q = pin.Quaternion(np.asarray(R, dtype=float))
+    out = np.array([q.x, q.y, q.z, q.w])
+    return out if out[3] >= 0 else -out
+
+
+def rotation_error(R_current: np.ndarray, R_target: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) [rad] that turns ``R_current`` into ``R_target``, in the base frame."""
+    import pinocchio as pin
+
+    return R_current @ pin.log3(R_current.T @ R_target)
+
+
+@dataclass(frozen=True)
+class ToolPose:
+    """Pose of tool0 in the base frame."""
+
+    p_tool_in_base: np.ndarray  # (3,) [m]
+    R_base_tool: np.ndarray  # (3, 3)
+
+
+class Kinematics:
+    """Forward kinematics and the tool0 Jacobian of the UR5 (pinocchio), built once.
+
+    Args:
+        urdf_path: URDF to load; the UR5 of example-robot-data by default.
+    """
+
+    def __init__(self, urdf_path: str | None = None) -> None:
+        import pinocchio as pin
+
+        path = str(urdf_path or ur5_urdf_path())
+        self.model = pin.buildModelFromUrdf(path)
+        self.data = self.model.createData()
+        self._pin = pin
+        self.frame_id = self.model.getFrameId(TOOL_FRAME)
+        names = [self.model.names[i] for i in range(1, self.model.njoints)]
+        if tuple(names) != ARM_JOINTS:
+            raise SolverError(f"unexpected joints in {path}: {names}")
+        self.q_min_rad = np.array(self.model.lowerPositionLimit)  # (6,)
+        self.q_max_rad = np.array(self.model.upperPositionLimit)  # (6,)
+        self.max_speed_rad_s = np.array(self.model.velocityLimit)  # (6,)
+        self.effort_limit_nm = np.array(self.model.effortLimit)  # (6,)
+        self._reference = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def fk(self, q_rad: np.ndarray) -> ToolPose:
+        """Pose of tool0 for joint vector ``q_rad`` (6,) [rad]."""
+        pin = self._pin
+        pin.forwardKinematics(self.model, self.data, np.asarray(q_rad, dtype=float))
+        M = pin.updateFramePlacement(self.model, self.data, self.frame_id)
+        return ToolPose(M.translation.copy(), M.rotation.copy())
+
+    def fk_and_jacobian(self, q_rad: np.ndarray) -> tuple[ToolPose, np.ndarray]:
+        """Pose of tool0 and its Jacobian (6, 6): rows v [m/s] then omega [rad/s] in base axes at tool0."""
+        pin = self._pin
+        q = np.asarray(q_rad, dtype=float)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, self._reference)
+        M = self.data.oMf[self.frame_id]
+        return ToolPose(M.translation.copy(), M.rotation.copy()), J
+
+    def ik(
+        self,
+        p_tool_in_base: np.ndarray,
+        R_base_tool: np.ndarray,
+        q_seed_rad: np.ndarray,
+        *,
+        tolerance: float = 1e-9,
+        max_iterations: int = 200,
+        damping: float = 1e-6,
+        continuation_steps: int = 16,
+    ) -> np.ndarray:
+        """Joint vector (6,) [rad] placing tool0 at the pose, by damped Newton steps from ``q_seed_rad``.
+
+        When Newton from the seed does not converge (a target far from the seed's pose), the target is
+        approached by continuation: ``continuation_steps`` intermediate poses from the seed's pose to the
+        target (straight line, SLERP), each solved from the previous solution. The result is wrapped to
+        within pi of the seed so the arm takes the seed's branch (elbow, wrist).
+
+        Raises:
+            SolverError: no convergence (pose out of reach or at a singularity); carries the residual.
+        """
+        seed = np.asarray(q_seed_rad, dtype=float)
+        p_t = np.asarray(p_tool_in_base, dtype=float)
+        R_t = np.asarray(R_base_tool, dtype=float)
+        q, err = self._newton(p_t, R_t, seed, tolerance, max_iterations, damping)
+        if err >= max(tolerance, 1e-6):
+            q, err = self._continuation(
+                p_t, R_t, seed, tolerance, max_iterations, damping, continuation_steps
+            )
+        if err >= max(tolerance, 1e-6):
+            q, err = self._wrist_seeds(p_t, R_t, seed, tolerance, max_iterations, damping)
+        if err >= max(tolerance, 1e-6):
+            raise SolverError(f"IK did not converge: residual {err:.2e} for tool0 at {p_t.round(4).tolist()}")
+        return seed + (q - seed + np.pi) % (2 * np.pi) - np.pi
+
+    def _newton(
+        self,
+        p_t: np.ndarray,
+        R_t: np.ndarray,
+        q0: np.ndarray,
+        tolerance: float,
+        max_iterations: int,
+        damping: float,
+    ) -> tuple[np.ndarray, float]:
+        q = q0.copy()
+        err = np.inf
+        for _ in range(max_iterations):
+            pose, J = self.fk_and_jacobian(q)
+            e = np.concatenate([p_t - pose.p_tool_in_base, rotation_error(pose.R_base_tool, R_t)])
+            err = float(np.linalg.norm(e))
+            if err < tolerance:
+                break
+            dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), e)
+            step = np.linalg.norm(dq)
+            if step > 0.5:
+                dq *= 0.5 / step
+            q += dq
+        return q, err
+
+    def _wrist_seeds(
+        self,
+        p_t: np.ndarray,
+        R_t: np.ndarray,
+        seed: np.ndarray,
+        tolerance: float,
+        max_iterations: int,
+        damping: float,
+    ) -> tuple[np.ndarray, float]:
+        """Newton from the seed with its wrist joints turned by multiples of pi/2 (a fixed set);
+        of the solutions within the joint limits, the one nearest the seed."""
+        best, best_err, best_d = seed.copy(), np.inf, np.inf
+        turns = np.array([0.0, 0.5, -0.5, 1.0]) * np.pi
+        for a in turns:
+            for b in turns:
+                for c in turns:
+                    q0 = seed + np.array([0.0, 0.0, 0.0, a, b, c])
+                    q, err = self._newton(p_t, R_t, q0, tolerance, max_iterations, damping)
+                    q = seed + (q - seed + np.pi) % (2 * np.pi) - np.pi
+                    inside = bool(np.all(q >= self.q_min_rad) and np.all(q <= self.q_max_rad))
+                    d = float(np.linalg.norm(q - seed))
+                    if err < max(tolerance, 1e-6) and inside and d < best_d:
+                        best, best_err, best_d = q, err, d
+        return best, best_err
+
+    def _continuation(
+        self,
+        p_t: np.ndarray,
+        R_t: np.ndarray,
+        seed: np.ndarray,
+        tolerance: float,
+        max_iterations: int,
+        damping: float,
+        steps: int,
+    ) -> tuple[np.ndarray, float]:
+        from branchbench.orientation import slerp
+
+        pose0 = self.fk(seed)
+        q0_xyzw, qt_xyzw = matrix_to_quat_xyzw(pose0.R_base_tool), matrix_to_quat_xyzw(R_t)
+        q, err = seed.copy(), np.inf
+        for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
+            p_s = (1.0 - s) * pose0.p_tool_in_base + s * p_t
+            R_s = quat_xyzw_to_matrix(slerp(q0_xyzw, qt_xyzw, float(s)))
+            q, err = self._newton(p_s, R_s, q, tolerance, max_iterations, damping)
+        return q, err

@@ -1,0 +1,480 @@
+"""``branchbench report``: Table I, Fig. 3-style force traces, path figures and the claims summary of a run.
+
+Inputs, in a run directory ``DIR``:
+
+- ``DIR/trials.csv``: one row per trial (:data:`TRIAL_COLUMNS`), written by ``run-trials``; authoritative
+  for outcomes and metrics when present.
+- ``DIR/mcap/<variant>-s<start>-t<trial>.mcap``: the trial logs, read only through :mod:`branchbench.log`.
+- ``DIR/run.json``: the resolved config (goal, force threshold, slip force, goal radius, starts).
+
+Without ``trials.csv`` (bags recorded on a real robot), every ``*.mcap`` under ``DIR`` is one trial and the
+row is derived from the log (:func:`trial_row_from_log`): the trial's identity from the MCAP metadata record
+``trial`` (keys variant, start, trial, seed) or the file name pattern, else the nearest configured start; its
+outcome from an ``outcome: <outcome>`` event on ``/events``, else inferred (slip event or force collapse:
+"slip"; final grasp point within the goal radius: "success"; otherwise "failure"). Without ``run.json`` the
+config passed in (or the defaults, which are the paper's values) gives goal, threshold and slip force.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from branchbench import log
+from branchbench.atomic import write_text
+from branchbench.config import ExperimentConfig, config_from_dict
+from branchbench.errors import BranchbenchError, ConfigError, InputFileError
+
+TRIAL_COLUMNS = (
+    "variant",
+    "start",
+    "trial",
+    "seed",
+    "success",
+    "outcome",
+    "goal_offset_m",
+    "euclidean_distance_m",
+    "path_length_m",
+    "trial_time_s",
+    "compute_time_s",
+    "replans",
+    "peak_fx_n",
+    "peak_fy_n",
+    "peak_fz_n",
+    "peak_force_norm_n",
+    "time_above_threshold_s",
+    "slip",
+    "start_x",
+    "start_y",
+    "start_z",
+)
+"""Columns of ``trials.csv`` (``start_x/y/z`` may be absent: the config's starts fill them in)."""
+
+REQUIRED_COLUMNS = TRIAL_COLUMNS[:18]
+
+START_MATCH_RADIUS_M = 0.10
+"""A bag's first grasp point within this of a configured start is assigned to that start [m]; else start 0."""
+
+SLIP_COLLAPSE_FRACTION = 0.1
+"""Inferred slip (bags without events): the force had reached the slip force and the last second of the
+trace is below this fraction of its peak (the paper's Fig. 3a: the force drops to zero)."""
+
+POST_SLIP_SETTLE_S = 0.2
+"""The force after a slip is measured from this long after the slip event on (the rod springs free) [s]."""
+
+_LOG_NAME = re.compile(r"^(?P<variant>.+)-s(?P<start>\d+)-t(?P<trial>\d+)$")
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What the report needs from the run's config.
+
+    Attributes:
+        goal_m: Goal of the grasp point, base frame, (3,) [m].
+        goal_radius_m: Success radius [m].
+        threshold_n: Force bound [N].
+        threshold_mode: "per_axis" or "norm".
+        slip_force_n: Grasp slip force [N].
+        starts_m: Configured starts, (k, 3) [m] (start i is row i - 1).
+        grasp_offset_m: tool0 -> grasp point along tool0 z, for poses computed from joint states [m].
+        info: Run facts for the summary (seed, config digest, git revision, ...).
+        source: Where the config came from ("run.json", "config", "defaults").
+    """
+
+    goal_m: np.ndarray
+    goal_radius_m: float
+    threshold_n: float
+    threshold_mode: str
+    slip_force_n: float
+    starts_m: np.ndarray
+    grasp_offset_m: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+    source: str = "defaults"
+
+    @classmethod
+    def from_config(
+        cls, cfg: ExperimentConfig, info: dict[str, Any] | None = None, source: str = "config"
+    ) -> Any:
+        """Context from an experiment config."""
+        return cls(
+            goal_m=np.array(cfg.campaign.goal_m, dtype=float),
+            goal_radius_m=float(cfg.planner.goal_radius_m),
+            threshold_n=float(cfg.sensing.threshold_n),
+            threshold_mode=str(cfg.sensing.threshold_mode),
+            slip_force_n=float(cfg.branch.slip_force_n),
+            starts_m=np.array(cfg.campaign.starts_m, dtype=float).reshape(-1, 3),
+            grasp_offset_m=float(cfg.scene.grasp_offset_m),
+            info=dict(info or {}),
+            source=source,
+        )
+
+
+def load_context(run_dir: Path, config: ExperimentConfig | None = None) -> RunContext:
+    """Read ``run_dir/run.json`` (the resolved config under ``config``, or at the top level); else use
+    ``config``; else the defaults (the paper's values).
+
+    Raises:
+        InputFileError: run.json exists but is not valid JSON or holds no usable config.
+    """
+    path = run_dir / "run.json"
+    if not path.is_file():
+        if config is not None:
+            return RunContext.from_config(config, source="config")
+        return RunContext.from_config(ExperimentConfig(), source="defaults")
+    try:
+        run = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputFileError(f"{path}: cannot read run record: {err}") from None
+    if not isinstance(run, dict):
+        raise InputFileError(f"{path}: expected a JSON object")
+    raw = run.get("config", run if "campaign" in run else None)
+    if not isinstance(raw, dict):
+        raise InputFileError(f"{path}: no 'config' object")
+    try:
+        cfg = config_from_dict(raw, source=str(path))
+    except ConfigError as err:
+        raise InputFileError(str(err)) from None
+    info = {}
+    for key in ("config_digest", "config_hash", "campaign_seed", "seed", "git_revision", "git", "machine"):
+        if key in run and not isinstance(run[key], dict | list):
+            info[key] = run[key]
+    if "versions" in run and isinstance(run["versions"], dict):
+        info["versions"] = ", ".join(f"{k} {v}" for k, v in sorted(run["versions"].items()))
+    return RunContext.from_config(cfg, info=info, source="run.json")
+
+
+# --- trials from trials.csv -----------------------------------------------------------------------
+
+
+def _truthy(s: pd.Series) -> pd.Series:
+    return s.map(lambda v: str(v).strip().lower() in ("true", "1", "yes", "1.0"))
+
+
+def log_path(run_dir: Path, variant: str, start: int, trial: int) -> Path:
+    """Where run-trials puts a trial's MCAP."""
+    return run_dir / "mcap" / f"{variant}-s{int(start)}-t{int(trial)}.mcap"
+
+
+def load_trials_csv(path: Path, ctx: RunContext) -> pd.DataFrame:
+    """Read and check ``trials.csv``; adds ``log_path`` (the trial's MCAP or "") and start_x/y/z if absent.
+
+    Raises:
+        InputFileError: unreadable file or missing columns (names them).
+    """
+    try:
+        df = pd.read_csv(path)
+    except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
+        raise InputFileError(f"{path}: cannot read trials table: {' '.join(str(err).split())}") from None
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise InputFileError(f"{path}: missing columns: {', '.join(missing)}")
+    df["variant"] = df["variant"].astype(str)
+    df["outcome"] = df["outcome"].astype(str)
+    df["success"] = _truthy(df["success"])
+    df["slip"] = _truthy(df["slip"])
+    for c in ("start", "trial"):
+        df[c] = pd.to_numeric(df[c], errors="coerce").fillna(0).astype(int)
+    for i, axis in enumerate("xyz"):
+        col = f"start_{axis}"
+        if col not in df.columns:
+            df[col] = [
+                ctx.starts_m[s - 1, i] if 1 <= s <= len(ctx.starts_m) else math.nan for s in df["start"]
+            ]
+    run_dir = path.parent
+    df["log_path"] = [
+        str(p) if (p := log_path(run_dir, v, s, t)).is_file() else ""
+        for v, s, t in zip(df["variant"], df["start"], df["trial"], strict=True)
+    ]
+    return df.sort_values(["variant", "start", "trial"], kind="stable").reset_index(drop=True)
+
+
+# --- trials from MCAP logs only -------------------------------------------------------------------
+
+
+def _time_above(t: np.ndarray, above: np.ndarray) -> float:
+    if t.size < 2:
+        return 0.0
+    dt = np.diff(t, append=t[-1] + np.median(np.diff(t)))
+    return float(dt[above].sum())
+
+
+@functools.cache
+def _kinematics() -> Any:
+    from branchbench.kinematics import Kinematics
+
+    return Kinematics()
+
+
+def executed_path_in_base(rec: log.TrialRecord, ctx: RunContext) -> tuple[np.ndarray, np.ndarray, str]:
+    """The grasp point's executed path: from /grasp_pose, else /tool_pose (tool0), else computed from
+    /joint_states with the UR5 model (pinocchio FK of example-robot-data's UR5, base_link frame) plus
+    ``ctx.grasp_offset_m`` along tool0 z.
+
+    Returns:
+        (t_s (n,) [s], p (n, 3) [m], source: "grasp", "tool", "joint_states" or "none").
+    """
+    for df, source in ((rec.grasp_pose, "grasp"), (rec.tool_pose, "tool")):
+        if len(df):
+            return df["t_s"].to_numpy(dtype=float), df[["x", "y", "z"]].to_numpy(dtype=float), source
+    from branchbench.kinematics import ARM_JOINTS
+
+    cols = [f"q_{name}" for name in ARM_JOINTS]
+    js = rec.joint_states
+    if len(js) and all(c in js.columns for c in cols):
+        q = js[cols].to_numpy(dtype=float)
+        ok = np.isfinite(q).all(axis=1)
+        kin = _kinematics()
+        p = np.empty((int(ok.sum()), 3))
+        for i, qi in enumerate(q[ok]):
+            pose = kin.fk(qi)
+            p[i] = pose.p_tool_in_base + pose.R_base_tool[:, 2] * ctx.grasp_offset_m
+        return js["t_s"].to_numpy(dtype=float)[ok], p, "joint_states"
+    return np.zeros(0), np.zeros((0, 3)), "none"
+
+
+def trial_row_from_log(rec: log.TrialRecord, ctx: RunContext, default_variant: str) -> dict[str, Any]:
+    """One trials.csv row derived from a log (see the module docstring for how the outcome is found)."""
+    meta = rec.metadata.get("trial", {})
+    m = _LOG_NAME.match(rec.path.stem)
+    variant = meta.get("variant") or (m.group("variant") if m else default_variant)
+    _, p, pose_source = executed_path_in_base(rec, ctx)
+    start_txt = meta.get("start") or (m.group("start") if m else None)
+    start = int(start_txt) if start_txt is not None else _nearest_start(p[0] if len(p) else None, ctx)
+    trial_txt = meta.get("trial") or (m.group("trial") if m else None)
+    t0 = rec.start_time_s
+    f = rec.wrench[["fx", "fy", "fz"]].to_numpy(dtype=float)
+    tw = rec.wrench["t_s"].to_numpy(dtype=float)
+    norm = np.linalg.norm(f, axis=1) if len(f) else np.zeros(0)
+    above = (
+        norm > ctx.threshold_n if ctx.threshold_mode == "norm" else (np.abs(f) > ctx.threshold_n).any(axis=1)
+    )
+    events = rec.parsed_events()
+    kinds = [e.kind for _, e in events]
+    outcomes = [e.value for _, e in events if e.kind == "outcome"]
+    replan_idx = [int(e.value) for _, e in events if e.kind == "replan"]
+    peak = float(norm.max()) if norm.size else math.nan
+    slip = "slip" in kinds
+    if not slip and not events and norm.size and peak >= ctx.slip_force_n:
+        tail = norm[tw >= tw[-1] - 1.0]
+        slip = bool(np.median(tail) < SLIP_COLLAPSE_FRACTION * peak)
+    offset = float(np.linalg.norm(p[-1] - ctx.goal_m)) if len(p) else math.nan
+    if outcomes:
+        outcome, source = outcomes[-1], "event"
+    elif slip:
+        outcome, source = "slip", "inferred"
+    elif np.isfinite(offset) and offset <= ctx.goal_radius_m:
+        outcome, source = "success", "inferred"
+    else:
+        outcome, source = "failure", "inferred"
+    ends = [
+        df["t_s"].max() for df in (rec.wrench, rec.grasp_pose, rec.tool_pose, rec.joint_states) if len(df)
+    ]
+    t_out = [t for t, e in events if e.kind == "outcome"]
+    t_end = t_out[-1] if t_out else (max(ends) if ends else math.nan)
+    return {
+        "variant": str(variant),
+        "start": int(start),
+        "trial": int(trial_txt) if trial_txt is not None else -1,
+        "seed": meta.get("seed", ""),
+        "success": outcome == "success",
+        "outcome": outcome,
+        "goal_offset_m": offset,
+        "euclidean_distance_m": float(np.linalg.norm(p[0] - ctx.goal_m)) if len(p) else math.nan,
+        "path_length_m": float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else math.nan,
+        "trial_time_s": float(t_end - t0) if np.isfinite(t0) else math.nan,
+        "compute_time_s": math.nan,
+        "replans": max(replan_idx) if replan_idx else 0,
+        "peak_fx_n": float(np.abs(f[:, 0]).max()) if len(f) else math.nan,
+        "peak_fy_n": float(np.abs(f[:, 1]).max()) if len(f) else math.nan,
+        "peak_fz_n": float(np.abs(f[:, 2]).max()) if len(f) else math.nan,
+        "peak_force_norm_n": peak,
+        "time_above_threshold_s": _time_above(tw, above),
+        "slip": slip,
+        "start_x": p[0, 0] if len(p) else math.nan,
+        "start_y": p[0, 1] if len(p) else math.nan,
+        "start_z": p[0, 2] if len(p) else math.nan,
+        "outcome_source": source,
+        "log_path": str(rec.path),
+        "pose_topic": pose_source,
+        "truncated": rec.truncated,
+    }
+
+
+def _nearest_start(p0: np.ndarray | None, ctx: RunContext) -> int:
+    if p0 is None or not len(ctx.starts_m):
+        return 0
+    d = np.linalg.norm(ctx.starts_m - p0, axis=1)
+    i = int(np.argmin(d))
+    return i + 1 if d[i] <= START_MATCH_RADIUS_M else 0
+
+
+def trials_from_logs(files: Sequence[Path], ctx: RunContext, default_variant: str) -> pd.DataFrame:
+    """Rows derived from MCAP logs; trials without an index are numbered per (variant, start) by file name."""
+    topics = [
+        log.WRENCH_TOPIC,
+        log.GRASP_POSE_TOPIC,
+        log.TOOL_POSE_TOPIC,
+        log.EVENTS_TOPIC,
+        log.JOINT_STATES_TOPIC,
+    ]
+    rows = [trial_row_from_log(log.read_log(f, topics=topics), ctx, default_variant) for f in sorted(files)]
+    df = pd.DataFrame(rows)
+    for _, idx in df.groupby(["variant", "start"]).groups.items():
+        unnamed = [i for i in idx if df.at[i, "trial"] < 0]
+        used = set(df.loc[idx, "trial"]) - {-1}
+        k = 0
+        for i in unnamed:
+            while k in used:
+                k += 1
+            df.at[i, "trial"] = k
+            used.add(k)
+    return df.sort_values(["variant", "start", "trial"], kind="stable").reset_index(drop=True)
+
+
+def post_slip_force_n(rec: log.TrialRecord) -> float:
+    """Median |F| of the wrench from :data:`POST_SLIP_SETTLE_S` after the first slip event on [N] (NaN when
+    the log has no slip event or no samples after it). The paper's Fig. 3a shows it dropping to zero."""
+    t_slip = [t for t, e in rec.parsed_events() if e.kind == "slip"]
+    if not t_slip or rec.wrench.empty:
+        return math.nan
+    after = rec.wrench[rec.wrench["t_s"] >= t_slip[0] + POST_SLIP_SETTLE_S]
+    if after.empty:
+        return math.nan
+    return float(np.median(np.linalg.norm(after[["fx", "fy", "fz"]].to_numpy(dtype=float), axis=1)))
+
+
+def _add_post_slip_force(trials: pd.DataFrame) -> pd.DataFrame:
+    values = []
+    for slip, path in zip(trials["slip"].astype(bool), trials["log_path"], strict=True):
+        if slip and path:
+            values.append(post_slip_force_n(log.read_log(path, topics=[log.WRENCH_TOPIC, log.EVENTS_TOPIC])))
+        else:
+            values.append(math.nan)
+    return trials.assign(post_slip_force_n=values)
+
+
+# --- the report -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What :func:`build_report` wrote.
+
+    Attributes:
+        out_dir: The report directory.
+        paths: Files written.
+        n_trials: Trials in the report.
+        source: "trials.csv" or "mcap".
+        notes: Caveats also written to summary.md.
+    """
+
+    out_dir: Path
+    paths: tuple[Path, ...]
+    n_trials: int
+    source: str
+    notes: tuple[str, ...]
+
+
+def find_logs(run_dir: Path) -> list[Path]:
+    """Every ``*.mcap`` under ``run_dir`` (recursively, so rosbag2 bag directories work), sorted."""
+    return sorted(p for p in run_dir.rglob("*.mcap") if p.is_file())
+
+
+def build_report(
+    run_dir: str | Path,
+    out_dir: str | Path | None = None,
+    config: ExperimentConfig | None = None,
+    default_variant: str = "unknown",
+) -> ReportResult:
+    """Write the report of a run directory.
+
+    Args:
+        run_dir: Directory with trials.csv and/or MCAP logs (and run.json).
+        out_dir: Report directory (default ``run_dir/report``); created if needed.
+        config: Config used when run_dir has no run.json (e.g. for real-robot bags).
+        default_variant: Variant label for logs that name none (metadata or file name).
+
+    Returns:
+        What was written.
+
+    Raises:
+        InputFileError: no run directory, neither trials.csv nor MCAP files, or malformed inputs.
+    """
+    from branchbench import report_figures, report_tables
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputFileError(f"{run_dir}: run directory not found")
+    out = Path(out_dir) if out_dir is not None else run_dir / "report"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputFileError(f"{out}: cannot create report directory: {err}") from None
+    ctx = load_context(run_dir, config)
+    notes: list[str] = []
+    csv = run_dir / "trials.csv"
+    if csv.is_file():
+        trials, source = load_trials_csv(csv, ctx), "trials.csv"
+        n_logs = int((trials["log_path"] != "").sum())
+        if n_logs < len(trials):
+            notes.append(
+                f"{len(trials) - n_logs} of {len(trials)} trials have no MCAP log; figures omit them."
+            )
+    else:
+        files = [f for f in find_logs(run_dir) if out not in f.parents]
+        if not files:
+            raise InputFileError(f"{run_dir}: neither trials.csv nor any .mcap file")
+        trials, source = trials_from_logs(files, ctx, default_variant), "mcap"
+        inferred = int((trials["outcome_source"] == "inferred").sum())
+        if inferred:
+            notes.append(
+                f"{inferred} of {len(trials)} outcomes were inferred from the logs (no 'outcome: ...' "
+                "event): slip event or force collapse -> slip, final grasp point within the goal radius "
+                "-> success."
+            )
+        if (trials["pose_topic"] == "tool").any():
+            notes.append(
+                "Some logs have no /grasp_pose; their paths and goal offsets use /tool_pose (tool0)."
+            )
+        if trials["truncated"].any():
+            notes.append(f"{int(trials['truncated'].sum())} logs were truncated; read up to the cut.")
+        notes.append("compute_time_s is not in the logs and stays empty.")
+    if trials.empty:
+        raise InputFileError(f"{run_dir}: no trials to report")
+    trials = _add_post_slip_force(trials)
+    if ctx.source != "run.json":
+        notes.append(f"No run.json: goal, threshold and slip force come from the {ctx.source} config.")
+
+    paths: list[Path] = []
+    table = report_tables.table_i(trials, ctx.goal_m)
+    paths += report_tables.write_tables(table, out)
+    if source == "mcap":
+        derived = out / "trials_derived.csv"
+        write_text(derived, trials.to_csv(index=False, float_format="%.6g"))
+        paths.append(derived)
+    try:
+        paths += report_figures.write_figures(trials, ctx, out)
+    except (OSError, ValueError) as err:
+        raise BranchbenchError(f"{out}: writing figures failed: {err}") from None
+    checks = report_tables.check_claims(trials, ctx.threshold_n, ctx.slip_force_n, ctx.threshold_mode)
+    info = {
+        "source": f"{run_dir} ({source})",
+        "config": ctx.source,
+        "goal": "[" + ", ".join(f"{v:.3g}" for v in ctx.goal_m) + "] m",
+        "force bound": f"{ctx.threshold_n:g} N ({ctx.threshold_mode})",
+        "slip force": f"{ctx.slip_force_n:g} N",
+        **ctx.info,
+    }
+    summary = out / "summary.md"
+    write_text(summary, report_tables.summary_markdown(checks, trials, info, notes))
+    paths.append(summary)
+    return ReportResult(out, tuple(paths), len(trials), source, tuple(notes))

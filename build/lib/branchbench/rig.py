@@ -1,0 +1,126 @@
+"""The trial rig: everything a trial needs, built once per experiment and reused across trials.
+
+A campaign worker, ``execute`` and the benchmarks all run trials on a :class:`TrialRig`: the task geometry
+(each start's natural branch, start and goal orientations, camera), the safety map (one for the paper's
+straight-rest model, one per start with ``model.rest = "start"``), a planner per variant (and start), and a
+compiled simulation per start and branch stiffness (with ``branch.rest_shape = "start"`` the rod is compiled
+at rest in that start's shape: MuJoCo's bending reference is the compiled shape).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from branchbench.config import ExperimentConfig
+from branchbench.task import StartTask, TaskGeometry, build_task
+
+if TYPE_CHECKING:
+    from branchbench.log import TrialLog
+    from branchbench.model import BranchModel
+    from branchbench.planner import Planner
+    from branchbench.safety_map import SafetyMap
+    from branchbench.simulation import Simulation
+    from branchbench.trial import TrialResult, TrialSpec
+
+#: Compiled simulations kept per rig (start x jittered stiffness); the oldest is dropped beyond this.
+_MAX_SIMULATIONS = 12
+
+
+class TrialRig:
+    """Built once per config; :meth:`run` runs one trial.
+
+    Args:
+        cfg: The experiment.
+        model: The geometric model of ``cfg.model`` (built when not given).
+    """
+
+    def __init__(self, cfg: ExperimentConfig, model: BranchModel | None = None) -> None:
+        from branchbench.model import BranchModel
+
+        self.cfg = cfg
+        self.model = model or BranchModel(cfg.model)
+        self.task: TaskGeometry = build_task(cfg, self.model)
+        self._maps: dict[tuple[float, ...], SafetyMap] = {}
+        self._planners: dict[tuple[str, tuple[float, ...]], Planner] = {}
+        self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
+
+    def _map_key(self, start_task: StartTask) -> tuple[float, ...]:
+        if self.cfg.model.rest != "start":
+            return ()
+        return tuple(np.round(start_task.rest.p_start_in_base, 9))
+
+    def safety_map(self, start_task: StartTask) -> SafetyMap:
+        """The safety map for trials from a start: one for the paper's straight-rest model, one per start's
+        rest shape with ``model.rest = "start"``."""
+        from branchbench.safety_map import load_or_build_safety_map
+
+        key = self._map_key(start_task)
+        if key not in self._maps:
+            self._maps[key] = load_or_build_safety_map(
+                self.cfg.model,
+                self.cfg.branch.grasp_arc_length_m,
+                np.array(self.cfg.scene.branch_base_in_base_m),
+                model=self.model,
+                rest=start_task.rest.rest_coeffs if key else None,
+            )
+        return self._maps[key]
+
+    def planner(self, variant: str, start_task: StartTask) -> Planner:
+        """The planner of ``variant`` for trials from a start."""
+        from branchbench.planner import Planner
+
+        key = (variant, self._map_key(start_task))
+        if key not in self._planners:
+            smap = None if variant == "baseline" else self.safety_map(start_task)
+            self._planners[key] = Planner.from_config(self.cfg, smap, variant=variant)  # type: ignore[arg-type]
+        return self._planners[key]
+
+    def start_task(self, start: int | None = None, p_start_in_base: np.ndarray | None = None) -> StartTask:
+        """The task from campaign start ``start`` (1-based), or from any start point (its own branch)."""
+        if p_start_in_base is None:
+            if start is None:
+                raise ValueError("start_task needs a start index or a start point")
+            return self.task.start(start)
+        from branchbench.task import start_task_at
+
+        return start_task_at(self.cfg, self.model, self.task, np.asarray(p_start_in_base, dtype=float))
+
+    def rest_vertices(self, start_task: StartTask) -> np.ndarray | None:
+        """The rod's compiled stress-free shape for a start (n_vertices, 3) [m]; None: straight."""
+        if self.cfg.branch.rest_shape != "start":
+            return None
+        from branchbench.scene import branch_geometry, rod_vertices_on_curve
+
+        geo = branch_geometry(self.cfg.branch)
+        return rod_vertices_on_curve(start_task.rest.points_in_base, geo, self.cfg.branch.grasp_arc_length_m)
+
+    def simulation(self, start_task: StartTask, cfg: ExperimentConfig | None = None) -> Simulation:
+        """A compiled simulation of the branch of a start (``cfg``: a jittered copy of the rig's config)."""
+        from branchbench.simulation import Simulation
+
+        tcfg = cfg or self.cfg
+        where = (
+            tuple(np.round(start_task.rest.p_start_in_base, 9))
+            if self.cfg.branch.rest_shape == "start"
+            else ()
+        )
+        key = (where, tcfg.branch.youngs_modulus_pa)
+        if key not in self._sims:
+            if len(self._sims) >= _MAX_SIMULATIONS:
+                self._sims.popitem(last=False)
+            self._sims[key] = Simulation.build(tcfg, np.random.default_rng(0), self.rest_vertices(start_task))
+        self._sims.move_to_end(key)
+        return self._sims[key]
+
+    def run(self, spec: TrialSpec, log: TrialLog | None = None) -> TrialResult:
+        """Run one trial of the campaign (its branch jitter drawn from the spec's seed)."""
+        from branchbench.trial import jittered_config, run_trial, trial_streams
+
+        branch_rng, _, _ = trial_streams(spec)
+        tcfg = jittered_config(self.cfg, branch_rng)
+        start_task = self.task.start(spec.start)
+        sim = self.simulation(start_task, tcfg)
+        return run_trial(tcfg, spec, sim, self.planner(spec.variant, start_task), self.task, log)
