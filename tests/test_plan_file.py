@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from branchbench.errors import InputFileError
+from branchbench.errors import InputFileError, OutputPathError
 from branchbench.plan_file import PlanFile, dumps_plan, load_plan, save_plan
 
 Q_DOWN = [0.0, 0.70710678, 0.0, 0.70710678]
@@ -73,7 +73,7 @@ def test_save_is_atomic_and_leaves_no_temp(tmp_path: Path) -> None:
     path = save_plan(tmp_path / "p.json", _plan())
     save_plan(path, _plan(seed=1))
     assert sorted(x.name for x in tmp_path.iterdir()) == ["p.json"]
-    with pytest.raises(InputFileError, match="cannot write"):
+    with pytest.raises(OutputPathError, match="cannot write"):
         save_plan(tmp_path / "missing-dir" / "p.json", _plan())
 
 
