@@ -15,9 +15,17 @@ import hashlib
 import json
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from branchbench.errors import ConfigError
 
@@ -26,12 +34,32 @@ Quat = Annotated[tuple[float, float, float, float], Field(description="unit quat
 
 DEFAULT_CONFIG = Path("configs/paper.toml")
 
+MAX_EXTENDS_DEPTH = 16
+"""Longest ``extends`` chain accepted (a deeper one is surely a mistake, and would exhaust the stack)."""
+
+MAX_EXIT_GRID_POINTS = 5_000_000
+"""Upper bound on the planner's feasible-point grid (workspace box / ``exit_grid_m``), ~120 MB of points."""
+
 VariantName = Literal["baseline", "informed", "force-aware"]
 VARIANTS: tuple[VariantName, ...] = ("baseline", "informed", "force-aware")
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan=False: NaN or inf is an error where it is read, rather than "unset" (JSON null) later.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_as_number(cls, value: Any, info: ValidationInfo) -> Any:
+        """``true`` is not 1: a boolean is accepted only where the field is a boolean."""
+        field = cls.model_fields.get(info.field_name or "")
+        if field is None or bool in (field.annotation, *get_args(field.annotation)):
+            return value
+        items = value if isinstance(value, list | tuple) else [value]
+        flat = [y for x in items for y in (x if isinstance(x, list | tuple) else [x])]
+        if any(isinstance(x, bool) for x in flat):
+            raise ValueError("true/false given where a number is expected")
+        return value
 
 
 class SceneConfig(_Section):
@@ -42,7 +70,7 @@ class SceneConfig(_Section):
         description="Clamped base of the branch in the robot base frame [m]. The plant stands lower than the "
         "robot's mount so that all paper starts and the goal are in the model's safe zone.",
     )
-    timestep_s: float = Field(0.002, gt=0, le=0.01, description="MuJoCo physics step [s].")
+    timestep_s: float = Field(0.002, ge=1e-5, le=0.01, description="MuJoCo physics step [s].")
     gravity_m_s2: float = Field(9.81, ge=0, description="Gravity magnitude, along -z [m/s^2].")
     joint_kp_nm_rad: tuple[float, float, float, float, float, float] = Field(
         (20000.0, 20000.0, 10000.0, 3000.0, 3000.0, 2000.0),
@@ -138,7 +166,7 @@ class SafetyMapConfig(_Section):
     """The sampled safety map of the paper's Fig. 4."""
 
     samples: int = Field(200, ge=1, le=1_000_000, description="Random end-points in the X-Z box of +-L.")
-    seed: int = Field(0, ge=0, description="Seed of the end-point sampler.")
+    seed: int = Field(0, ge=0, lt=2**63, description="Seed of the end-point sampler.")
     out_dir: Path = Field(Path("results/safety-map"), description="Output directory.")
 
 
@@ -148,31 +176,36 @@ class PlannerConfig(_Section):
     variant: Literal["baseline", "informed", "force-aware"] = Field(
         "force-aware", description="Planner variant."
     )
-    step_m: float = Field(0.05, gt=0, description="Steer step dq [m].")
+    step_m: float = Field(0.05, ge=1e-3, le=1.0, description="Steer step dq [m].")
     neighbour_radius_m: float = Field(0.1, gt=0, description="Choose-parent / rewire radius r [m].")
     goal_radius_m: float = Field(0.05, gt=0, description="Goal region radius R [m].")
-    edge_resolution_m: float = Field(0.01, gt=0, description="Edge validity check spacing [m] (< step).")
-    max_iterations: int = Field(10_000, ge=1, description="RRT* iteration budget.")
+    edge_resolution_m: float = Field(0.01, ge=1e-4, description="Edge validity check spacing [m] (< step).")
+    max_iterations: int = Field(10_000, ge=1, le=1_000_000, description="RRT* iteration budget.")
     refine_iterations: int = Field(
-        0, ge=0, description="Iterations to keep refining after the first solution (0: return it)."
+        0,
+        ge=0,
+        le=1_000_000,
+        description="Iterations to keep refining after the first solution (0: return it).",
     )
     refine_time_s: float = Field(
-        0.0, ge=0, description="Wall time to keep refining after first solution [s]."
+        0.0, ge=0, le=3600, description="Wall time to keep refining after first solution [s]."
     )
     goal_bias: float = Field(0.05, ge=0, le=1, description="Probability of sampling the goal.")
     workspace_min_m: Vec3 = Field((0.2, -0.7, 0.0), description="Sampling box lower corner, base frame [m].")
     workspace_max_m: Vec3 = Field((1.0, 0.5, 0.9), description="Sampling box upper corner, base frame [m].")
     penalty_radius_m: float = Field(0.1, gt=0, description="Penalty radius r' around failed paths [m].")
     penalty_epsilon_m: float = Field(0.01, gt=0, description="Penalty epsilon [m] (c = 1/(d + eps)).")
-    waypoint_spacing_m: float = Field(0.02, gt=0, description="Resampled waypoint spacing of a plan [m].")
+    waypoint_spacing_m: float = Field(0.02, ge=1e-3, description="Resampled waypoint spacing of a plan [m].")
     max_time_s: float | None = Field(
         None,
         gt=0,
+        le=3600,
         description="Wall-time budget of one search [s]; omit for iterations only (deterministic).",
     )
     replan_refine_iterations: int | None = Field(
         None,
         ge=0,
+        le=1_000_000,
         description="refine_iterations for force-aware replans (omit: refine_iterations). The penalty "
         "acts through choose-parent and rewiring, so refining lets it move the new path further away.",
     )
@@ -189,7 +222,7 @@ class PlannerConfig(_Section):
     )
     exit_grid_m: float = Field(
         0.02,
-        gt=0,
+        ge=2e-3,
         description="Spacing of the feasible-point grid that measures how far an infeasible "
         "(caution/risky) start is from the safe zone, for leaving it downhill [m].",
     )
@@ -202,6 +235,14 @@ class PlannerConfig(_Section):
             raise ValueError("goal_margin_m must be smaller than goal_radius_m")
         if self.edge_resolution_m > self.step_m:
             raise ValueError("edge_resolution_m must not exceed step_m")
+        n_grid = 1.0
+        for lo, hi in zip(self.workspace_min_m, self.workspace_max_m, strict=True):
+            n_grid *= (hi - lo) / self.exit_grid_m + 1.0
+        if n_grid > MAX_EXIT_GRID_POINTS:
+            raise ValueError(
+                f"exit_grid_m {self.exit_grid_m} m gives {n_grid:.3g} grid points over the workspace box "
+                f"(at most {MAX_EXIT_GRID_POINTS:,}); use a coarser grid or a smaller box"
+            )
         return self
 
 
@@ -248,7 +289,7 @@ class SensingConfig(_Section):
         0.005, ge=0, description="Gaussian torque noise standard deviation [N m] (FT300 datasheet order)."
     )
     filter_cutoff_hz: float = Field(20.0, gt=0, description="First-order low-pass cutoff [Hz].")
-    rate_hz: float = Field(100.0, gt=0, description="Sensor sample rate [Hz] (FT300: 100 Hz).")
+    rate_hz: float = Field(100.0, gt=0, le=10_000, description="Sensor sample rate [Hz] (FT300: 100 Hz).")
     tare: bool = Field(
         True,
         description="Tare the sensor after the start settle (the real FT300 is biased after grasping). "
@@ -283,14 +324,16 @@ class CampaignConfig(_Section):
     goal_quat_xyzw: Quat = Field(
         (0.0, 0.70710678, 0.0, 0.70710678), description="Gripper (tool0) orientation at the goal."
     )
-    trials_per_start: int = Field(10, ge=1, description="Trials per start.")
+    trials_per_start: int = Field(10, ge=1, le=100_000, description="Trials per start.")
     variants: list[VariantName] = Field(
         default_factory=lambda: list(VARIANTS), min_length=1, description="Planner variants to run."
     )
-    time_limit_s: float = Field(400.0, gt=0, description="Trial time limit, simulated [s].")
+    time_limit_s: float = Field(400.0, gt=0, le=86_400, description="Trial time limit, simulated [s].")
     settle_s: float = Field(0.3, ge=0, description="Settle time at the start before taring [s].")
-    max_replans: int = Field(50, ge=0, description="Replans after which a force-aware trial gives up.")
-    seed: int = Field(2025, ge=0, description="Campaign seed; every trial seed derives from it.")
+    max_replans: int = Field(
+        50, ge=0, le=100_000, description="Replans after which a force-aware trial gives up."
+    )
+    seed: int = Field(2025, ge=0, lt=2**63, description="Campaign seed; every trial seed derives from it.")
     youngs_modulus_jitter: float = Field(
         0.0, ge=0, lt=1, description="Per-trial relative jitter of E (uniform +-fraction)."
     )
@@ -343,7 +386,7 @@ def _sha256(data: dict[str, Any]) -> str:
 def _format_validation_error(source: str, err: ValidationError) -> str:
     first = err.errors()[0]
     loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
-    msg = first["msg"]
+    msg = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
         msg = "unknown key"
     extra = f" (and {err.error_count() - 1} more)" if err.error_count() > 1 else ""
@@ -376,7 +419,10 @@ def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     """TOML of ``path`` merged over the file its top-level ``extends`` names (relative to it)."""
     if not path.is_file():
         where = f" (extended by {chain[-1]})" if chain else ""
-        raise ConfigError(f"{path}: config file not found{where}")
+        what = "not a regular file" if path.exists() else "config file not found"
+        raise ConfigError(f"{path}: {what}{where}")
+    if len(chain) >= MAX_EXTENDS_DEPTH:
+        raise ConfigError(f"{chain[0]}: extends: chain deeper than {MAX_EXTENDS_DEPTH} files (at {path})")
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
@@ -410,11 +456,11 @@ def with_overrides(cfg: ExperimentConfig, overrides: dict[str, Any]) -> Experime
     for key, value in overrides.items():
         if value is None:
             continue
-        node = data
+        node: Any = data
         *parents, leaf = key.split(".")
         for p in parents:
-            node = node[p]
-        if leaf not in node:
+            node = node.get(p) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or leaf not in node:
             raise ConfigError(f"override: {key}: unknown key")
         node[leaf] = str(value) if isinstance(value, Path) else value
     return config_from_dict(data, source="command line")
