@@ -31,11 +31,13 @@ numpy and falls back to mcap-ros2-support's decoder for anything else it can dec
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import io
 import re
 import struct
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -44,7 +46,7 @@ from typing import IO, Any, Self, cast
 import numpy as np
 import pandas as pd
 
-from branchbench.errors import InputFileError
+from branchbench.errors import AmbiguousInputError, InputFileError
 
 WRENCH_TOPIC = "/force_torque_sensor_broadcaster/wrench"
 TOOL_POSE_TOPIC = "/tool_pose"
@@ -655,6 +657,7 @@ class TrialRecord:
         metadata: MCAP metadata records by name.
         truncated: The file ended early (killed writer) or was damaged; everything before that was read.
         skipped_messages: Messages on the wanted topics that could not be decoded.
+        wrench_topic: The topic ``wrench`` was read from ("" when the file has none).
     """
 
     path: Path
@@ -668,6 +671,7 @@ class TrialRecord:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     truncated: bool = False
     skipped_messages: int = 0
+    wrench_topic: str = ""
 
     @property
     def start_time_s(self) -> float:
@@ -1012,23 +1016,73 @@ def _pick(channels: dict[int, _Channel], topic: str, type_name: str, by_type: bo
     return None
 
 
+_WRENCH_TOPIC_CHOICE: contextvars.ContextVar[str | None] = contextvars.ContextVar("wrench", default=None)
+
+
+@contextlib.contextmanager
+def wrench_topic_choice(topic: str | None) -> Iterator[None]:
+    """Within the block, :func:`read_log` calls that name no ``wrench_topic`` use ``topic`` (None: the
+    default rule). The report scopes its ``--wrench-topic`` this way, so that every reader of a bag in one
+    report (rows, figures) takes the force from the same topic."""
+    token = _WRENCH_TOPIC_CHOICE.set(topic)
+    try:
+        yield
+    finally:
+        _WRENCH_TOPIC_CHOICE.reset(token)
+
+
+def probe_mcap(path: str | Path) -> str | None:
+    """Why ``path`` cannot be an MCAP file ("zero bytes", "not an MCAP file", ...), or None if it starts
+    like one. Reads 8 bytes: for skipping hopeless files before decoding anything."""
+    path = Path(path)
+    try:
+        if not path.is_file():
+            return "not a regular file"
+        if path.stat().st_size == 0:
+            return "zero bytes"
+        with path.open("rb") as f:
+            head = f.read(len(_MAGIC))
+    except OSError as err:
+        return f"unreadable: {err.strerror or err}"
+    return None if head == _MAGIC else "not an MCAP file"
+
+
+def _pick_wrench(channels: dict[int, _Channel], topic: str | None, path: Path) -> _Channel | None:
+    """The wrench channel: ``topic`` when given (strictly); else :data:`WRENCH_TOPIC`, else the only
+    WrenchStamped channel. Several WrenchStamped channels and none of them the default: refused."""
+    exact = _pick(channels, topic or WRENCH_TOPIC, WRENCH_TYPE, by_type=False)
+    if exact is not None or topic is not None:
+        return exact
+    same = sorted({ch.topic for ch in channels.values() if _short(ch.schema_name) == _short(WRENCH_TYPE)})
+    if len(same) > 1:
+        raise AmbiguousInputError(
+            f"{path}: {len(same)} WrenchStamped topics ({', '.join(same)}) and none is {WRENCH_TOPIC}; "
+            "choose one with --wrench-topic"
+        )
+    return _pick(channels, same[0], WRENCH_TYPE, by_type=False) if same else None
+
+
 def read_log(
     path: str | Path,
     topics: Iterable[str] | None = None,
     *,
-    wrench_topic: str = WRENCH_TOPIC,
+    wrench_topic: str | None = None,
     tool_pose_topic: str = TOOL_POSE_TOPIC,
     grasp_pose_topic: str = GRASP_POSE_TOPIC,
 ) -> TrialRecord:
     """Read a trial log (or any ROS 2 MCAP bag with these topics and types) into DataFrames.
 
-    A topic that is absent gives an empty table. When the wrench, joint-state, plan or event topic has another
+    A topic that is absent gives an empty table. When the joint-state, plan or event topic has another
     name but exactly one channel of its type exists (a bag from another driver), that channel is used.
+
+    The wrench (the force every verdict rests on) is never guessed: ``wrench_topic`` when given, else
+    :data:`WRENCH_TOPIC`, else the bag's only WrenchStamped topic; a bag with several WrenchStamped topics
+    (raw and filtered, say) and none of them the default raises :class:`AmbiguousInputError`.
 
     Args:
         path: The ``.mcap`` file.
         topics: Decode only these topic names (the others stay empty); None: all.
-        wrench_topic: Topic of the WrenchStamped messages.
+        wrench_topic: Topic of the WrenchStamped messages (None: the rule above).
         tool_pose_topic: Topic of the tool0 PoseStamped messages.
         grasp_pose_topic: Topic of the grasp-point PoseStamped messages.
 
@@ -1037,8 +1091,10 @@ def read_log(
 
     Raises:
         InputFileError: missing or unreadable file, or not an MCAP file.
+        AmbiguousInputError: several WrenchStamped topics and no rule to choose (see above).
     """
     path = Path(path)
+    wrench_topic = wrench_topic if wrench_topic is not None else _WRENCH_TOPIC_CHOICE.get()
     if not path.is_file():
         raise InputFileError(f"{path}: MCAP file not found")
     try:
@@ -1047,7 +1103,7 @@ def read_log(
         raise InputFileError(f"{path}: cannot read: {err}") from None
     if not data.startswith(_MAGIC):
         raise InputFileError(f"{path}: not an MCAP file (bad magic bytes)")
-    wanted = None if topics is None else set(topics)
+    wanted = None if topics is None else set(topics) | ({wrench_topic} if wrench_topic else set())
     channels, metadata, truncated = _scan(data, wanted)
     skipped = [0]
 
@@ -1057,7 +1113,10 @@ def read_log(
             return _empty(cols)
         return _decode_stamped(ch, n, cols[1:-1], skipped)
 
-    wrench = stamped(wrench_topic, WRENCH_TYPE, 6, WRENCH_COLUMNS, True)
+    want_wrench = wanted is None or WRENCH_TOPIC in wanted or wrench_topic is not None
+    wrench_ch = _pick_wrench(channels, wrench_topic, path) if want_wrench else None
+    wrench_topic_used = wrench_ch.topic if wrench_ch is not None and wrench_ch.datas else ""
+    wrench = stamped(wrench_topic_used, WRENCH_TYPE, 6, WRENCH_COLUMNS, False)
     tool = stamped(tool_pose_topic, POSE_TYPE, 7, POSE_COLUMNS, False)
     grasp = stamped(grasp_pose_topic, POSE_TYPE, 7, POSE_COLUMNS, False)
     js_ch = _pick(channels, JOINT_STATES_TOPIC, JOINT_STATE_TYPE, True)
@@ -1080,6 +1139,7 @@ def read_log(
         metadata=metadata,
         truncated=truncated,
         skipped_messages=skipped[0],
+        wrench_topic=wrench_topic_used,
     )
 
 
@@ -1102,5 +1162,7 @@ __all__ = [
     "event_replan",
     "msgdef",
     "parse_event",
+    "probe_mcap",
     "read_log",
+    "wrench_topic_choice",
 ]
