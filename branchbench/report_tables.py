@@ -267,8 +267,34 @@ def table_markdown(table: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+_TEX = {
+    "\\": r"\textbackslash{}",
+    "{": r"\{",
+    "}": r"\}",
+    "$": r"\$",
+    "&": r"\&",
+    "#": r"\#",
+    "%": r"\%",
+    "_": r"\_",
+    "^": r"\textasciicircum{}",
+    "~": r"\textasciitilde{}",
+    "<": r"\textless{}",
+    ">": r"\textgreater{}",
+    "|": r"\textbar{}",
+    "±": r"$\pm$",
+    "–": "--",
+    "—": "---",
+    "≤": r"$\leq$",
+    "≥": r"$\geq$",
+    "×": r"$\times$",
+    "°": r"$^\circ$",
+}
+"""Every character LaTeX treats specially, and the typographic ones the tables use, as LaTeX text."""
+
+
 def _tex_escape(s: str) -> str:
-    return s.replace("±", r"$\pm$").replace("%", r"\%").replace("_", r"\_").replace("–", "--")
+    """``s`` as LaTeX text: one pass over the characters, so a replacement is never escaped again."""
+    return "".join(_TEX.get(ch, ch) for ch in str(s))
 
 
 def table_latex(table: pd.DataFrame) -> str:
@@ -282,7 +308,7 @@ def table_latex(table: pd.DataFrame) -> str:
         r"\begin{tabular}{|l|l|l|l|l|l|l|l|}",
         r"\hline",
     ]
-    lines.append(" & ".join(rf"\textbf{{{h.replace('%', chr(92) + '%')}}}" for h in _HEADERS) + r" \\ \hline")
+    lines.append(" & ".join(rf"\textbf{{{_tex_escape(h)}}}" for h in _HEADERS) + r" \\ \hline")
     for variant in ordered_variants(list(table["variant"].unique())):
         lines.append(rf"\multicolumn{{8}}{{|l|}}{{\textbf{{{_tex_escape(variant)}}}}} \\ \hline")
         for _, r in table[table["variant"] == variant].iterrows():
