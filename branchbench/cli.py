@@ -2,41 +2,25 @@
 
 Every command takes ``--config`` (default ``configs/paper.toml``); its other flags override the config.
 A :class:`~branchbench.errors.BranchbenchError` or a bad flag becomes one line on stderr and its exit code
-(bad input: 2); Ctrl-C at any moment, start-up included, exits 130 with one line.
+(bad input: 2); Ctrl-C at any moment, start-up included (:mod:`branchbench.startup`), exits 130 with one
+line.
 """
 
 from __future__ import annotations
 
 import os
-import signal
 import sys
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
 
+import typer
+from typer.core import TyperGroup
 
-def _interrupted_at_start_up(signum: int, frame: object) -> None:
-    os.write(2, b"branchbench: interrupted\n")
-    os._exit(130)  # nothing to clean up yet: only imports have run
-
-
-# Ctrl-C during the imports below (~0.3 s) would otherwise print a traceback. Only when SIGINT has its
-# default handler (not when a shell started us with SIGINT ignored), and only until the command starts.
-try:
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        signal.signal(signal.SIGINT, _interrupted_at_start_up)
-except ValueError:  # imported outside the main thread: signals cannot be set there
-    pass
-
-from collections.abc import Callable, Iterator, Sequence  # noqa: E402  (after the start-up SIGINT handler)
-from contextlib import contextmanager  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Annotated, Any  # noqa: E402
-
-import typer  # noqa: E402
-from typer.core import TyperGroup  # noqa: E402
-
-from branchbench.config import DEFAULT_CONFIG, ExperimentConfig, load_config, with_overrides  # noqa: E402
-from branchbench.errors import BranchbenchError, ConfigError  # noqa: E402
-
-EXIT_INTERRUPTED = 130
+from branchbench.config import DEFAULT_CONFIG, ExperimentConfig, load_config, with_overrides
+from branchbench.errors import BranchbenchError, ConfigError
+from branchbench.startup import EXIT_INTERRUPTED, MESSAGE
 
 
 def _click_exceptions() -> list[Any]:
@@ -65,8 +49,6 @@ class _OneLineErrors(TyperGroup):
         windows_expand_args: bool = True,
         **extra: Any,
     ) -> Any:
-        if signal.getsignal(signal.SIGINT) is _interrupted_at_start_up:
-            signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
             rv = super().main(args, prog_name, complete_var, False, windows_expand_args, **extra)
         except Exception as err:
@@ -78,11 +60,11 @@ class _OneLineErrors(TyperGroup):
                 message = " ".join(err.format_message().split())  # type: ignore[attr-defined]
                 typer.echo(f"branchbench: error: {message}", err=True)
                 sys.exit(err.exit_code)  # type: ignore[attr-defined]
-            if not isinstance(err, tuple(m.Abort for m in mods) + (typer.Abort,)):
+            if not isinstance(err, (*(getattr(m, "Abort", ()) for m in mods), typer.Abort)):
                 raise
             rv = EXIT_INTERRUPTED  # EOF on a prompt, or Ctrl-C seen by click
         if rv == EXIT_INTERRUPTED:
-            typer.echo("branchbench: interrupted", err=True)
+            typer.echo(MESSAGE, err=True)
         if not standalone_mode:
             return rv
         sys.exit(rv if isinstance(rv, int) else 0)
@@ -179,6 +161,11 @@ def campaign_progress() -> Iterator[Callable[[int, int, dict[str, int], dict[str
 
     try:
         yield progress
+    except BaseException:
+        if tasks:  # leave the error (or "interrupted") as the only line: drop the bar
+            bar.live.transient = True
+            bar.remove_task(tasks[0])
+        raise
     finally:
         if tasks:
             bar.stop()
