@@ -104,10 +104,21 @@ def user_errors() -> Iterator[None]:
         raise typer.Exit(err.exit_code) from None
 
 
+FLAG_OF = {
+    "safety_map.samples": "--samples",
+    "safety_map.seed": "--seed",
+    "safety_map.out_dir": "--out",
+    "planner.variant": "--variant",
+    "campaign.seed": "--seed",
+    "campaign.out_dir": "--out",
+}
+"""The flag behind each config override, named in messages instead of "command line"."""
+
+
 def load(config: Path, overrides: dict[str, Any] | None = None) -> ExperimentConfig:
     """Load ``config`` and apply flag overrides (dotted keys; None values skipped)."""
     cfg = load_config(config)
-    return with_overrides(cfg, overrides or {})
+    return with_overrides(cfg, overrides or {}, FLAG_OF)
 
 
 @contextmanager

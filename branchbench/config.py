@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
@@ -50,11 +51,15 @@ class _Section(BaseModel):
 
     @field_validator("*", mode="before")
     @classmethod
-    def _no_bool_as_number(cls, value: Any, info: ValidationInfo) -> Any:
-        """``true`` is not 1: a boolean is accepted only where the field is a boolean."""
+    def _strict_numbers(cls, value: Any, info: ValidationInfo) -> Any:
+        """``true`` is not 1: a boolean is accepted only where the field is a boolean. A whole float for an
+        integer field (``1e20``) is passed on as an integer, so that its bound names the problem."""
         field = cls.model_fields.get(info.field_name or "")
         if field is None or bool in (field.annotation, *get_args(field.annotation)):
             return value
+        is_int = int in (field.annotation, *get_args(field.annotation))
+        if is_int and isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            return int(value)
         items = value if isinstance(value, list | tuple) else [value]
         flat = [y for x in items for y in (x if isinstance(x, list | tuple) else [x])]
         if any(isinstance(x, bool) for x in flat):
@@ -383,13 +388,16 @@ def _sha256(data: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def _format_validation_error(source: str, err: ValidationError) -> str:
+def _format_validation_error(source: str, err: ValidationError, flags: dict[str, str] | None = None) -> str:
+    """One line: ``source: field: problem``; ``flags`` names the command-line flag a field came from."""
     first = err.errors()[0]
     loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
     msg = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
         msg = "unknown key"
     extra = f" (and {err.error_count() - 1} more)" if err.error_count() > 1 else ""
+    if flags and loc in flags:
+        return f"{flags[loc]} ({loc}): {msg}{extra}"
     return f"{source}: {loc}: {msg}{extra}"
 
 
@@ -447,10 +455,13 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def with_overrides(cfg: ExperimentConfig, overrides: dict[str, Any]) -> ExperimentConfig:
+def with_overrides(
+    cfg: ExperimentConfig, overrides: dict[str, Any], flags: dict[str, str] | None = None
+) -> ExperimentConfig:
     """Return ``cfg`` with dotted-key overrides applied (``{"planner.variant": "baseline"}``), re-validated.
 
-    ``None`` values are skipped, so optional command-line flags can be passed straight through.
+    ``None`` values are skipped, so optional command-line flags can be passed straight through. ``flags``
+    maps a dotted key to the flag that set it (``{"planner.variant": "--variant"}``), for the message.
     """
     data = cfg.to_dict()
     for key, value in overrides.items():
@@ -463,4 +474,7 @@ def with_overrides(cfg: ExperimentConfig, overrides: dict[str, Any]) -> Experime
         if not isinstance(node, dict) or leaf not in node:
             raise ConfigError(f"override: {key}: unknown key")
         node[leaf] = str(value) if isinstance(value, Path) else value
-    return config_from_dict(data, source="command line")
+    try:
+        return ExperimentConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_validation_error("command line", err, flags)) from None
