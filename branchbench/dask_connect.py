@@ -48,12 +48,13 @@ def parse_address(address: str) -> tuple[str, str, int]:
     return scheme, m.group("host").strip("[]"), port
 
 
-def probe(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+def probe(address: str, timeout_s: float | None = None) -> None:
     """Check that something listens at ``address`` and, over plain TCP, that it speaks first.
 
     Raises:
         SchedulerError: malformed address, refused or timed-out connection, or a silent server.
     """
+    timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
     scheme, host, port = parse_address(address)
     deadline = time.monotonic() + timeout_s
     try:
@@ -79,12 +80,14 @@ def probe(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         raise SchedulerError(f"--address {address}: the server closed the connection (not a Dask scheduler?)")
 
 
-def connect(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Any:
-    """A ``distributed.Client`` connected to ``address`` within ``timeout_s`` [s].
+def connect(address: str, timeout_s: float | None = None) -> Any:
+    """A ``distributed.Client`` connected to ``address`` within ``timeout_s`` [s] (None:
+    :data:`CONNECT_TIMEOUT_S`).
 
     Raises:
         SchedulerError: as :func:`probe`, or the handshake fails or does not finish in time.
     """
+    timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
     t0 = time.monotonic()
     probe(address, timeout_s)
     from distributed import Client
