@@ -59,10 +59,15 @@ def check_output_path(path: str | Path) -> Path:
     except FileNotFoundError:
         return path
     except NotADirectoryError:
-        raise OutputPathError(f"{path}: cannot write here: a parent is a file, not a directory") from None
+        raise OutputPathError(f"{path}: cannot write here: {_blocker(path)} is not a directory") from None
     if not stat.S_ISREG(st.st_mode):
         raise OutputPathError(f"{path}: refusing to write: it is {_kind(st.st_mode)}, not a regular file")
     return path
+
+
+def _blocker(path: Path) -> Path:
+    """The first existing non-directory among ``path`` and its parents (what stops a mkdir)."""
+    return next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), path)
 
 
 def ensure_dir(path: str | Path, *, follow_symlink: bool = True, what: str = "output directory") -> Path:
@@ -85,8 +90,7 @@ def ensure_dir(path: str | Path, *, follow_symlink: bool = True, what: str = "ou
     try:
         path.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
-        blocker = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), path)
-        raise OutputPathError(f"{path}: cannot create {what}: {blocker} is not a directory") from None
+        raise OutputPathError(f"{path}: cannot create {what}: {_blocker(path)} is not a directory") from None
     except OSError as err:
         raise _write_error(path, err, f"cannot create {what}") from None
     if not os.access(path, os.W_OK | os.X_OK):

@@ -253,6 +253,8 @@ def _check_plan_outputs(out: Path, fig_path: Path) -> None:
         )
     if out.resolve() == fig_path.resolve():
         raise ConfigError(f"--out and --plot name the same file {out}")
+    for p in (out, fig_path):  # both checked before either directory is created
+        check_output_path(p)
     for p in (out, fig_path):
         ensure_dir(p.parent)
         check_output_path(p)

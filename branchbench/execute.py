@@ -54,12 +54,16 @@ def _start_and_seed(
     if seed is not None and seed < 0:
         raise ConfigError(f"--seed {seed}: must be >= 0")
     if video_path is not None:
-        from branchbench.video import check_video_path
+        from branchbench.video import check_video_format
 
-        check_video_path(video_path)
+        check_video_format(video_path)
     ensure_dir(out_dir)
     for name in ("trial.mcap", "summary.json"):
         check_output_path(out_dir / name)
+    if video_path is not None:  # after creating out_dir: the video may go inside it
+        from branchbench.video import check_video_path
+
+        check_video_path(video_path)
     start = np.array(starts[start_index - 1]) if start_index else np.array(plan.p_grasp_in_base[0])
     return start, cfg.campaign.seed if seed is None else seed
 

@@ -191,14 +191,12 @@ FFMPEG_SUFFIXES = (".mp4", ".m4v", ".mov", ".mkv", ".webm")
 """Video containers written through imageio-ffmpeg; ``.gif`` is written with Pillow."""
 
 
-def check_video_path(path: str | Path) -> Path:
-    """Check a video output before anything is simulated or rendered: a known format with its encoder
-    installed, an existing directory, and nothing but a regular file at ``path``.
+def check_video_format(path: str | Path) -> Path:
+    """Check a video file name's format: ``.gif``, or an MP4-like suffix with its encoder installed.
 
     Raises:
-        InputFileError: unknown suffix or missing directory.
+        InputFileError: unknown suffix.
         BranchbenchError: an MP4-like format without imageio-ffmpeg (says what to install).
-        OutputPathError: a directory, device, FIFO or link at ``path``.
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -212,6 +210,19 @@ def check_video_path(path: str | Path) -> Path:
                 f"{path}: writing {suffix} needs an ffmpeg encoder: pip install imageio-ffmpeg "
                 "(or give a .gif file name)"
             ) from None
+    return path
+
+
+def check_video_path(path: str | Path) -> Path:
+    """Check a video output before anything is simulated or rendered: its format (as
+    :func:`check_video_format`), an existing directory, and nothing but a regular file at ``path``.
+
+    Raises:
+        InputFileError: unknown suffix or missing directory.
+        BranchbenchError: an MP4-like format without imageio-ffmpeg.
+        OutputPathError: a directory, device, FIFO or link at ``path``.
+    """
+    path = check_video_format(path)
     if not path.parent.is_dir():
         raise InputFileError(f"{path}: directory does not exist")
     return check_output_path(path)

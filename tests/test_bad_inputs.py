@@ -258,7 +258,7 @@ def test_bad_flag(tmp_path: Path, good_plan: Path, argv: list[str], needle: str)
     "argv",
     [
         ["plan", "--out", "{file}/p.json"],
-        ["plan", "--plot", "{file}/sub/p.png"],
+        ["plan", "--out", "{tmp}/new/p.json", "--plot", "{file}/sub/p.png"],
         ["safety-map", "--out", "{file}/sm"],
         ["run-trials", "--out", "{file}/run"],
         ["execute", "--plan", "{plan}", "--out", "{file}/ex"],
@@ -272,10 +272,11 @@ def test_out_under_a_file(tmp_path: Path, good_plan: Path, argv: list[str]) -> N
     run = tmp_path / "run"
     run.mkdir()
     (run / "x.mcap").write_bytes(b"")
-    args = [x.format(file=a_file, plan=good_plan, run=run) for x in argv]
+    args = [x.format(file=a_file, plan=good_plan, run=run, tmp=tmp_path) for x in argv]
     res = invoke(*args) if args[0] == "report" else invoke(*args, "--config", SMOKE)
     assert_one_line(res, 2, f"{a_file} is not a directory")
     assert a_file.read_text() == "I am a file\n"
+    assert not (tmp_path / "new").exists()  # refused before any directory was made
 
 
 @pytest.mark.parametrize(
@@ -291,8 +292,12 @@ def test_video_extension_checked_before_simulating(
 
 
 def test_video_in_a_missing_directory(tmp_path: Path, good_plan: Path) -> None:
-    res = invoke("execute", "--plan", good_plan, "--config", SMOKE, "--video", tmp_path / "no" / "run.gif")
+    out = tmp_path / "ex"
+    res = invoke(
+        "execute", "--plan", good_plan, "--config", SMOKE, "--out", out, "--video", tmp_path / "no" / "a.gif"
+    )
     assert_one_line(res, 2, "directory does not exist")
+    assert not (out / "trial.mcap").exists()
 
 
 # --- security ---------------------------------------------------------------------------------------
