@@ -138,12 +138,13 @@ def load_rows(out_dir: Path, cfg: ExperimentConfig) -> dict[str, dict[str, Any]]
     if not path.exists():
         return {}
     fields = list(TrialResult.__dataclass_fields__)
-    header, lines = read_csv_lines(path, fields)
+    header, lines = read_csv_lines(path, _IDENTITY)
+    missing = [c for c in fields if c not in header]
     unknown = [c for c in header if c not in fields]
-    if unknown:
+    if missing or unknown:
+        what = f"missing columns: {', '.join(missing)}" if missing else f"unknown column {unknown[0]!r}"
         raise InputFileError(
-            f"{path}: unknown column {unknown[0]!r}: not a trials table of this branchbench version; "
-            "use --fresh or another --out"
+            f"{path}: {what}: not a trials table of this branchbench version; use --fresh or another --out"
         )
     seen: dict[str, int] = {}
     for line, values in lines:

@@ -33,8 +33,10 @@ from branchbench.model import BranchModel
 from branchbench.run_dir import open_run_dir, write_rows
 from branchbench.run_lock import RunLock
 from branchbench.safety_map import _cache_path, load_dense_map, load_or_build_dense_map
+from branchbench.trial import TrialResult
 
 TIMING = ["compute_time_s", "planning_time_s"]  # machine, not experiment
+LAST_COLUMN = list(TrialResult.__dataclass_fields__)[-1]
 
 
 @pytest.fixture(scope="module")
@@ -133,6 +135,12 @@ RESUME_CASES = {
             "".join(ln.split(",", 1)[1] for ln in (o / "trials.csv").read_text().splitlines(keepends=True))
         ),
         "missing columns: variant",
+    ),
+    "older-version-table": (
+        lambda o: (o / "trials.csv").write_text(
+            "".join(ln.rsplit(",", 1)[0] + "\n" for ln in (o / "trials.csv").read_text().splitlines())
+        ),
+        f"missing columns: {LAST_COLUMN}: not a trials table of this branchbench version",
     ),
     "not-utf8": (lambda o: (o / "trials.csv").write_bytes(b"\xff\xfe\x00garbage"), "not UTF-8"),
     "run-json-missing": (lambda o: (o / "run.json").unlink(), "holds 2 rows but run.json is missing"),
