@@ -28,7 +28,7 @@ from bad_input_helpers import assert_one_line, invoke, lines_of, make_outside, s
 from branchbench import atomic, dask_connect, log
 from branchbench.campaign import _error_row, run_campaign, trial_specs
 from branchbench.config import ExperimentConfig, load_config
-from branchbench.errors import OutputPathError, SchedulerError
+from branchbench.errors import OutputPathError, RunLockedError, SchedulerError
 from branchbench.model import BranchModel
 from branchbench.run_dir import open_run_dir, write_rows
 from branchbench.run_lock import RunLock
@@ -219,7 +219,7 @@ def test_a_locked_run_dir_is_refused_naming_the_holder(cfg_file: Path, synthetic
 def test_lock_in_this_process_blocks_a_second_campaign(cfg_file: Path, synthetic_run) -> None:
     cfg, out = synthetic_run
     with RunLock(out):
-        with pytest.raises(Exception, match=f"PID {os.getpid()}"):
+        with pytest.raises(RunLockedError, match=f"PID {os.getpid()}"):
             run_campaign(cfg, out, trial_specs(cfg, variants=["baseline"], starts=[1], trials=2), workers=1)
 
 
