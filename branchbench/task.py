@@ -72,16 +72,6 @@ def tangent_of_shape(
     return np.array([math.cos(theta_tip) * e_r[0], math.cos(theta_tip) * e_r[1], math.sin(theta_tip)])
 
 
-def tip_angle_of_rotation(
-    R_base_tool: np.ndarray, p_grasp_in_base: np.ndarray, base_in_base_m: np.ndarray
-) -> float:
-    """The model's tip angle theta(L) [rad] for a gripper orientation: the grasped tangent (-x_tool),
-    projected on the vertical plane through the base and the grasp point."""
-    t = -np.asarray(R_base_tool)[:, 0]
-    e_r = _radial(p_grasp_in_base, base_in_base_m)
-    return math.atan2(float(t[2]), float(t[:2] @ e_r[:2]))
-
-
 @dataclass(frozen=True)
 class RestBranch:
     """The natural branch of one start: the model's shape with the grasp point there, stress-free."""

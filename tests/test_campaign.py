@@ -21,7 +21,7 @@ from branchbench.errors import ConfigError
 
 SMOKE = Path("configs/smoke.toml")
 #: Columns that measure the machine, not the experiment.
-TIMING = ["compute_time_s", "planning_time_s"]
+TIMING = ["compute_time_s", "planning_time_s", "trial_time_s"]
 
 
 def smoke_cfg(tmp: Path, **overrides: object) -> ExperimentConfig:
@@ -30,7 +30,7 @@ def smoke_cfg(tmp: Path, **overrides: object) -> ExperimentConfig:
 
 
 def table(run_dir: Path) -> pd.DataFrame:
-    return pd.read_csv(run_dir / TRIALS_CSV, keep_default_na=False).drop(columns=TIMING)
+    return pd.read_csv(run_dir / TRIALS_CSV).drop(columns=TIMING)
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The force stop: the paper's bound test, and the arm / trip / re-arm policy shared by trial and simulation."""
+"""The force stop: the paper's bound test, and the arm / trip / re-arm policy of trial and simulation."""
 
 from __future__ import annotations
 

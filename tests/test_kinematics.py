@@ -55,10 +55,15 @@ def test_jacobian_matches_finite_differences(kin: Kinematics) -> None:
 
 
 def test_ik_round_trip(kin: Kinematics) -> None:
+    from branchbench.task import build_task
+
     cfg = ExperimentConfig()
-    R = quat_xyzw_to_matrix(cfg.campaign.start_quat_xyzw)
+    task = build_task(cfg)
     seed = np.array(cfg.scene.ik_seed_q_rad)
-    for p in [*cfg.campaign.starts_m, cfg.campaign.goal_m]:
+    poses = [(st.rest.p_start_in_base, st.rest.quat_start_xyzw) for st in task.starts]
+    poses += [(np.array(cfg.campaign.goal_m), st.quat_goal_xyzw) for st in task.starts]
+    for p, quat in poses:
+        R = quat_xyzw_to_matrix(quat)
         p_tool = np.array(p) - R[:, 2] * cfg.scene.grasp_offset_m
         q = kin.ik(p_tool, R, seed)
         pose = kin.fk(q)

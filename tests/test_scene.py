@@ -37,7 +37,7 @@ def test_composition(scene, cfg) -> None:
 
 
 def test_branch_geometry_without_tip() -> None:
-    cfg = with_overrides(ExperimentConfig(), {"branch.tip_length_m": 0.0})
+    cfg = with_overrides(ExperimentConfig(), {"branch.tip_length_m": 0.0, "task.flower_arc_m": 0.0})
     geo = branch_geometry(cfg.branch)
     assert geo.grasp_vertex == geo.n_vertices - 1
 
