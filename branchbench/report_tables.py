@@ -28,23 +28,23 @@ VARIANT_ORDER = ("baseline", "informed", "force-aware")
 
 
 def wilson_interval(successes: int, trials: int, z: float = WILSON_Z) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion.
+    """Wilson score interval of a binomial proportion (scipy's ``binomtest(...).proportion_ci``).
 
     Args:
         successes: Successes k.
         trials: Trials n (0 gives (nan, nan)).
-        z: Normal quantile (1.96 for 95 %).
+        z: Normal quantile of the two-sided interval (1.96 for 95 %).
 
     Returns:
         (low, high) as fractions in [0, 1].
     """
     if trials <= 0:
         return (math.nan, math.nan)
-    p = successes / trials
-    denom = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    from scipy.stats import binomtest
+
+    confidence = math.erf(z / math.sqrt(2.0))  # two-sided level whose normal quantile is z
+    ci = binomtest(int(successes), int(trials)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def ordered_variants(variants: Sequence[str]) -> list[str]:
