@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from branchbench.orientation import (
     NEAR_PARALLEL_RAD,
@@ -14,36 +17,44 @@ from branchbench.orientation import (
 )
 
 
-def _random_quats(rng: np.random.Generator, n: int) -> np.ndarray:
-    q = rng.normal(size=(n, 4))
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+def _unit_quat(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+#: Unit quaternions from any 4-vector of norm >= 0.1 (hypothesis also draws equal, opposite and nearly
+#: parallel pairs, which exercise the shortest-arc flip and the near-parallel branch).
+unit_quats = (
+    arrays(
+        np.float64, 4, elements=st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False), fill=st.nothing()
+    )
+    .filter(lambda v: np.linalg.norm(v) >= 0.1)
+    .map(_unit_quat)
+)
 
 
 def _angles_between(qs: np.ndarray) -> np.ndarray:
     return np.array([quat_angle_rad(a, b) for a, b in zip(qs[:-1], qs[1:], strict=True)])
 
 
-def test_unit_norm_and_exact_end_points() -> None:
-    rng = np.random.default_rng(0)
-    t = np.linspace(0.0, 1.0, 37)
-    for q1, q2 in zip(_random_quats(rng, 50), _random_quats(rng, 50), strict=True):
-        qs = slerp(q1, q2, t)
-        # Normalised in float64: unit to within a few ulps.
-        np.testing.assert_allclose(np.linalg.norm(qs, axis=1), 1.0, atol=1e-14)
-        # End points are pinned exactly (bit for bit); t = 1 may be -q2, the same rotation.
-        assert np.array_equal(qs[0], q1)
-        assert np.array_equal(qs[-1], q2) or np.array_equal(qs[-1], -q2)
+@settings(max_examples=200, deadline=None)
+@given(q1=unit_quats, q2=unit_quats)
+def test_unit_norm_and_exact_end_points(q1: np.ndarray, q2: np.ndarray) -> None:
+    qs = slerp(q1, q2, np.linspace(0.0, 1.0, 37))
+    # Normalised in float64: unit to within a few ulps.
+    np.testing.assert_allclose(np.linalg.norm(qs, axis=1), 1.0, atol=1e-14)
+    # End points are pinned exactly (bit for bit); t = 1 may be -q2, the same rotation.
+    assert np.array_equal(qs[0], q1)
+    assert np.array_equal(qs[-1], q2) or np.array_equal(qs[-1], -q2)
 
 
-def test_constant_angular_rate() -> None:
-    rng = np.random.default_rng(1)
-    t = np.linspace(0.0, 1.0, 21)
-    for q1, q2 in zip(_random_quats(rng, 30), _random_quats(rng, 30), strict=True):
-        steps = _angles_between(slerp(q1, q2, t))
-        total = quat_angle_rad(q1, q2)
-        # Equal parameter steps give equal rotation steps; float64 atan2 on unit 4-vectors is accurate to
-        # ~1e-15 rad per evaluation, 1e-9 leaves room for the normalisation.
-        np.testing.assert_allclose(steps, total / 20, atol=1e-9)
+@settings(max_examples=200, deadline=None)
+@given(q1=unit_quats, q2=unit_quats)
+def test_constant_angular_rate(q1: np.ndarray, q2: np.ndarray) -> None:
+    steps = _angles_between(slerp(q1, q2, np.linspace(0.0, 1.0, 21)))
+    total = quat_angle_rad(q1, q2)
+    # Equal parameter steps give equal rotation steps; float64 atan2 on unit 4-vectors is accurate to
+    # ~1e-15 rad per evaluation, 1e-9 leaves room for the normalisation.
+    np.testing.assert_allclose(steps, total / 20, atol=1e-9)
 
 
 def test_shortest_arc_for_antipodal_representation() -> None:

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from branchbench.config import ModelConfig, load_config
 from branchbench.model import BranchModel
 from branchbench.safety_map import (
+    DenseMap,
     SafetyMap,
     Zone,
     load_or_build_dense_map,
@@ -85,22 +89,90 @@ def test_sampled_map_agrees_with_dense_map(model: BranchModel, dense) -> None:  
     assert sampled.seed == 7 and len(sampled.shapes) == 150
 
 
-def test_lookup_vectorized_equals_scalar_and_is_rotation_invariant(dense) -> None:  # noqa: ANN001
-    base = np.array([0.3, 0.2, -0.3])
-    smap = SafetyMap(dense, base, 1.0)
-    rng = np.random.default_rng(0)
-    pts = base + rng.uniform(-1.1, 1.1, size=(2000, 3))
+# Lookup invariants, over branch bases, lengths, angles and points drawn by hypothesis. The points are a few
+# that hypothesis picks (it favours edge values: on the axis, on the reach sphere, zero, +-1.1 L) plus a
+# uniform cloud from a seed it draws (its floats cluster near simple values, so alone they would rarely land
+# next to a zone boundary, where a lookup bug shows). Offsets span +-1.1 L, in and out of reach. Zones are
+# compared away from ties: a point within 1e-9 (in units of the grid spacing or of L^2) of a cell midpoint or
+# of the reach sphere has two equally valid answers, and the paths break such ties differently (np.rint
+# rounds half to even, the scalar path rounds half up; np.hypot and sqrt(dx^2 + dy^2) differ in the last
+# bit). Forces are compared off the vertical axis through the base (r > 1e-9 L): on it the radial direction
+# is undefined, and the paths differ below r = 1e-12 m (the numpy path scales the radial force by
+# r / 1e-12, the scalar path sets it to zero).
+_TIE_MARGIN = 1e-9
+_coords = st.floats(-1.1, 1.1, allow_nan=False, allow_infinity=False)
+picked = arrays(np.float64, st.tuples(st.integers(0, 16), st.just(3)), elements=_coords, fill=st.nothing())
+seeds = st.integers(0, 2**32 - 1)
+bases = arrays(np.float64, 3, elements=st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False))
+lengths = st.floats(0.3, 2.0)
+
+
+def _points(base: np.ndarray, length: float, picked: np.ndarray, seed: int) -> np.ndarray:
+    """(n, 3) grasp points [m]: base + L * (the picked offsets, then 256 uniform ones in +-1.1)."""
+    cloud = np.random.default_rng(seed).uniform(-1.1, 1.1, size=(256, 3))
+    return base + length * np.vstack([picked, cloud])
+
+
+def _clear_of_ties(smap: SafetyMap, pts: np.ndarray) -> np.ndarray:
+    """(n,) True where the nearest node and the reach test are unambiguous (see above)."""
+    r, z, _ = smap.planar(pts)
+    rh, zh = r / smap.length_m, z / smap.length_m
+    nr, nz = smap.dense.zones.shape
+    cells = (rh * (nr - 1), (zh + 1.0) * 0.5 * (nz - 1))
+    clear = np.abs(rh * rh + zh * zh - 1.0) > _TIE_MARGIN
+    for c in cells:
+        clear &= np.abs(c - np.floor(c) - 0.5) > _TIE_MARGIN
+    return clear
+
+
+def _off_axis(smap: SafetyMap, pts: np.ndarray, margin: float = _TIE_MARGIN) -> np.ndarray:
+    """(n,) True where the radial direction is defined (r > margin L, see above)."""
+    return smap.planar(pts)[0] > margin * smap.length_m
+
+
+@settings(max_examples=60, deadline=None)
+@given(picked=picked, seed=seeds, base=bases, length=lengths)
+def test_lookup_vectorized_equals_scalar(
+    dense: DenseMap, picked: np.ndarray, seed: int, base: np.ndarray, length: float
+) -> None:
+    smap = SafetyMap(dense, base, length)
+    pts = _points(base, length, picked, seed)
     zones, force = smap.zone_of(pts)
-    assert all(smap.zone_code(p) == z for p, z in zip(pts, zones, strict=True))
-    far = np.linalg.norm(pts - base, axis=1) > 1.0
+    clear = _clear_of_ties(smap, pts)
+    scalar = np.array([smap.zone_code(p) for p in pts])
+    assert np.array_equal(scalar[clear], zones[clear])
+    assert np.array_equal(smap.zones_of(pts)[clear], zones[clear])
+    far = (np.linalg.norm(pts - base, axis=1) > length) & clear
     assert np.all(zones[far] == Zone.RISKY)
-    # Rotating about the vertical axis through the base keeps r and z: same zone, rotated force.
-    c, s = np.cos(1.1), np.sin(1.1)
+    for p, z, f, ok, radial in zip(pts, zones, force, clear, _off_axis(smap, pts), strict=True):
+        z1, f1 = smap.zone_of(p)  # one point: the Python-scalar path
+        assert z1[0] == z or not ok
+        # Same bilinear formula in Python floats and in numpy: equal to rounding.
+        assert np.allclose(f1[0], f, equal_nan=True, rtol=1e-12, atol=1e-12) or not radial
+
+
+@settings(max_examples=60, deadline=None)
+@given(picked=picked, seed=seeds, base=bases, length=lengths, angle=st.floats(-np.pi, np.pi))
+def test_lookup_is_rotation_invariant(
+    dense: DenseMap, picked: np.ndarray, seed: int, base: np.ndarray, length: float, angle: float
+) -> None:
+    """Rotating about the vertical axis through the base keeps r and z: same zone, rotated force."""
+    smap = SafetyMap(dense, base, length)
+    pts = _points(base, length, picked, seed)
+    c, s = np.cos(angle), np.sin(angle)
     Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    zr, fr = smap.zone_of(base + (pts - base) @ Rz.T)
-    assert np.array_equal(zr, zones)
-    ok = np.isfinite(force).all(1)
-    assert np.allclose(fr[ok], force[ok] @ Rz.T, atol=1e-9)
+    rotated = base + (pts - base) @ Rz.T
+    zones, force = smap.zone_of(pts)
+    zr, fr = smap.zone_of(rotated)
+    clear = _clear_of_ties(smap, pts) & _clear_of_ties(smap, rotated)
+    assert np.array_equal(zr[clear], zones[clear])
+    # Rotating p - base and adding the base back rounds each offset to ulp(base) ~ 2e-16 m, which turns the
+    # radial direction by up to 2e-16 / r rad: off the axis by 1e-5 L (L >= 0.3 m) that is < 1e-10 rad.
+    # r changes by rounding only and the force is continuous in r, so forces agree to 1e-9 of their scale
+    # (|F| L^2 / EI is at most a few hundred on the map).
+    ok = np.isfinite(force).all(1) & np.isfinite(fr).all(1) & _off_axis(smap, pts, 1e-5)
+    scale = 1e-9 * max(1.0, float(np.abs(force[ok]).max(initial=0.0)))
+    assert np.allclose(fr[ok], force[ok] @ Rz.T, rtol=0, atol=scale)
 
 
 def test_lookup_force_matches_model(model: BranchModel, dense) -> None:  # noqa: ANN001
@@ -128,19 +200,3 @@ def test_paper_starts_goal_and_segments_are_safe(model_cfg: ModelConfig) -> None
         seg = np.linspace(start, goal, 60)
         zones, _ = smap.zone_of(seg)
         assert np.all(zones == Zone.SAFE), f"start {start}: zones {np.bincount(zones, minlength=3)}"
-
-
-def test_single_point_path_equals_batch_path(dense) -> None:  # noqa: ANN001
-    smap = SafetyMap(dense, np.array([0.3, 0.2, -0.3]), 0.9)
-    pts = np.array([0.3, 0.2, -0.3]) + np.random.default_rng(3).uniform(-0.9, 0.9, size=(300, 3))
-    zones, force = smap.zone_of(pts)
-    for p, z, f in zip(pts, zones, force, strict=True):
-        z1, f1 = smap.zone_of(p)
-        assert z1[0] == z
-        assert np.allclose(f1[0], f, equal_nan=True, atol=1e-12)
-
-
-def test_zones_only_lookup_equals_zone_of(dense) -> None:  # noqa: ANN001
-    smap = SafetyMap(dense, np.array([0.3, 0.2, -0.3]), 1.0)
-    pts = np.array([0.3, 0.2, -0.3]) + np.random.default_rng(5).uniform(-1.1, 1.1, size=(5000, 3))
-    assert np.array_equal(smap.zones_of(pts), smap.zone_of(pts)[0])
