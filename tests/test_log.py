@@ -139,6 +139,107 @@ def test_msgdefs_are_complete_ros2_definitions() -> None:
     assert text.count("=" * 80) == 6
 
 
+def _tf_ref(sec: int, nsec: int, parents, children, pq: np.ndarray) -> dict:
+    return {
+        "transforms": [
+            {
+                "header": _hdr(sec, nsec, parent),
+                "child_frame_id": child,
+                "transform": {
+                    "translation": dict(zip("xyz", pq[i, :3].tolist(), strict=True)),
+                    "rotation": dict(zip("xyzw", pq[i, 3:].tolist(), strict=True)),
+                },
+            }
+            for i, (parent, child) in enumerate(zip(parents, children, strict=True))
+        ]
+    }
+
+
+def _empty_marker_fields() -> dict:
+    return {
+        "lifetime": {"sec": 0, "nanosec": 0},
+        "frame_locked": False,
+        "colors": [],
+        "texture_resource": "",
+        "texture": {"header": _hdr(0, 0, ""), "format": "", "data": b""},
+        "uv_coordinates": [],
+        "text": "",
+        "mesh_resource": "",
+        "mesh_file": {"filename": "", "data": b""},
+        "mesh_use_embedded_materials": False,
+    }
+
+
+def _marker_array_ref(sec: int, nsec: int, specs, pose: np.ndarray, points) -> dict:
+    markers = []
+    for spec, ps, pts in zip(specs, pose, points, strict=True):
+        markers.append(
+            {
+                "header": _hdr(sec, nsec, spec.frame_id),
+                "ns": spec.ns,
+                "id": spec.id,
+                "type": spec.type,
+                "action": 0,
+                "pose": _pose(ps[:3], ps[3:]),
+                "scale": dict(zip("xyz", spec.scale, strict=True)),
+                "color": dict(zip("rgba", spec.color_rgba, strict=True)),
+                "points": [] if pts is None else [dict(zip("xyz", p.tolist(), strict=True)) for p in pts],
+                **_empty_marker_fields(),
+            }
+        )
+    return {"markers": markers}
+
+
+@pytest.mark.parametrize("n_points", [0, 1, 21])
+def test_viewer_message_bytes_equal_mcap_ros2_encoder(encoders, n_points: int) -> None:
+    """TF messages and marker arrays from the numpy templates equal the reference encoder byte for byte.
+    Frame names and namespaces of every length mod 8 and odd vertex counts move every alignment pad."""
+    rng = np.random.default_rng(3)
+    t = np.array([0.0, 1.25, 399.999999999])
+    _, sec, nsec = log._stamps(t)
+    names = ["", "a", "ab", "abc", "base_link", "wrist_3_link", "tool0", "g"]
+    parents, children = names[:6], names[2:]
+    pq = rng.normal(size=(3, 6, 7))
+    tf = log._fill(log._tf_template(parents, children), sec, nsec, [pq[:, i] for i in range(6)])
+    specs = [
+        log.MarkerSpec(
+            "rod", 0, log.MARKER_LINE_STRIP, (0.01, 0.01, 0.01), (0.45, 0.3, 0.15, 1.0), "a", n_points
+        ),
+        log.MarkerSpec("", 3, log.MARKER_SPHERE, (0.1, 0.2, 0.3), (0.1, 0.2, 0.3, 0.25), "base_link"),
+        log.MarkerSpec("camera", -1, log.MARKER_ARROW, (0.15, 0.008, 0.016), (0.0, 0.5, 1.0, 1.0), "abc"),
+    ]
+    pose = rng.normal(size=(3, 3, 7))
+    pts = rng.normal(size=(3, n_points, 3))
+    blocks = [pose[:, 0]] + ([pts.reshape(3, -1)] if n_points else []) + [pose[:, 1], pose[:, 2]]
+    ma = log._fill(log._marker_array_template(specs), sec, nsec, blocks)
+    for i in range(3):
+        s_, ns_ = int(sec[i]), int(nsec[i])
+        assert tf[i].tobytes() == encoders[log.TF_TYPE](_tf_ref(s_, ns_, parents, children, pq[i]))
+        points = [pts[i] if n_points else None, None, None]
+        ref = encoders[log.MARKER_ARRAY_TYPE](_marker_array_ref(s_, ns_, specs, pose[i], points))
+        assert ma[i].tobytes() == ref
+
+
+def test_msgdefs_match_ros2_humble_and_jazzy() -> None:
+    """Every type and dependency we register parses (rosbags' msg parser) to the field lists of rosbags'
+    bundled ROS 2 Humble and Jazzy type stores, which come from the released interface packages."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    stores = [get_typestore(Stores.ROS2_HUMBLE), get_typestore(Stores.ROS2_JAZZY)]
+    checked = set()
+    for type_name, text in log.MSGDEFS.items():
+        for section in text.split("=" * 80):
+            lines = section.strip("\n").split("\n")
+            name = lines[0][len("MSG: ") :] if lines[0].startswith("MSG: ") else type_name
+            full = name if "/msg/" in name else name.replace("/", "/msg/")
+            body = "\n".join(lines[1:]) if lines[0].startswith("MSG: ") else section
+            fields = get_types_from_msg(body, full)[full][1]
+            for store in stores:
+                assert fields == store.fielddefs[full][1], full  # same fields, types and order
+            checked.add(full)
+    assert {"visualization_msgs/msg/Marker", "geometry_msgs/msg/TransformStamped"} <= checked
+
+
 # --- round trip ---------------------------------------------------------------------------------------------
 
 
@@ -178,7 +279,7 @@ def test_file_opens_in_standard_ros2_reader(tmp_path: Path) -> None:
         reader = make_reader(f)
         assert reader.get_header().profile == "ros2"
         summary = reader.get_summary()
-    assert {s.name for s in summary.schemas.values()} == set(log.MSGDEFS)
+    assert {s.name for s in summary.schemas.values()} == set(log.TOPIC_TYPES.values())
     assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
     assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
     assert summary.statistics.message_count == 4 * 50 + 2 + 3
@@ -190,6 +291,136 @@ def test_file_opens_in_standard_ros2_reader(tmp_path: Path) -> None:
     assert list(js.name) == JOINTS and list(js.velocity) == (d["j"][3] * 2).tolist()
     assert len(msgs[log.PLAN_TOPIC][1].poses) == 30
     assert msgs[log.EVENTS_TOPIC][1].data == "replan 1"
+
+
+_URDF = '<robot name="r"><link name="base_link"/><link name="tool0"/></robot>'
+_ROD_SPEC = log.MarkerSpec("rod", 0, log.MARKER_LINE_STRIP, (0.012,) * 3, (0.45, 0.3, 0.15, 1.0), n_points=5)
+_GOAL_SPEC = log.MarkerSpec("goal", 0, log.MARKER_SPHERE, (0.1,) * 3, (0.2, 0.6, 0.2, 0.25))
+
+
+def _write_viewer_topics(lg: log.TrialLog, d: dict) -> dict:
+    """/robot_description, /tf_static, /tf (two moving frames per sample) and /branch/markers (every 5th)."""
+    n = len(d["t"])
+    rng = np.random.default_rng(11)
+    tf = {"p": rng.normal(size=(n, 2, 3)), "q": rng.normal(size=(n, 2, 4))}
+    mk = {"t": d["t"][::5], "rod": rng.normal(size=(len(d["t"][::5]), 5, 3))}
+    mk["pose"] = rng.normal(size=(len(mk["t"]), 2, 7))
+    lg.write_robot_description(0.5, _URDF)
+    lg.write_static_transforms(0.5, ["tool0", "base_link"], ["grasp", "branch_base"], d["p"][:2], d["q"][:2])
+    lg.write_transforms(d["t"], ["base_link", "shoulder_link"], ["shoulder_link", "tool0"], tf["p"], tf["q"])
+    lg.write_markers(mk["t"], [_ROD_SPEC, _GOAL_SPEC], mk["pose"], [mk["rod"], None])
+    return {"tf": tf, "markers": mk}
+
+
+def test_every_topic_decodes_with_rosbags(tmp_path: Path) -> None:
+    """An independent reader: rosbags parses the MCAP container itself and decodes each message with its
+    bundled ROS 2 Humble type store (not with the definitions we wrote)."""
+    from rosbags.interfaces import QosDurability
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    d = _trial(np.random.default_rng(6), n=60)
+    path = tmp_path / "trial.mcap"
+    with log.TrialLog(path) as lg:
+        viewer = _write_viewer_topics(lg, d)
+    _write_trial(tmp_path / "plain.mcap", d)  # the recorded topics, written the way trials write them
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    msgs: dict[str, list] = {}
+    durability = {}
+    for p in (path, tmp_path / "plain.mcap"):
+        with Reader(p) as reader:
+            for conn in reader.connections:
+                durability[conn.topic] = {q.durability for q in conn.ext.offered_qos_profiles}
+            for conn, _t, raw in reader.messages():
+                msgs.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+    assert set(msgs) == set(log.TOPIC_TYPES) | set(log.VIEWER_TOPIC_TYPES)
+    n, k = len(d["t"]), len(viewer["markers"]["t"])
+    expected = {log.WRENCH_TOPIC: n, log.TF_TOPIC: n, log.MARKERS_TOPIC: k, log.TF_STATIC_TOPIC: 1}
+    assert {t: len(msgs[t]) for t in expected} == expected
+    latched = {QosDurability.TRANSIENT_LOCAL}
+    assert all((durability[t] == latched) == (t in log.LATCHED_TOPICS) for t in durability)
+    # Values come back bit for bit (doubles are copied, not converted).
+    w = msgs[log.WRENCH_TOPIC][7]
+    assert (w.wrench.force.x, w.header.frame_id) == (d["f"][7, 0], "ft300_sensor")
+    assert msgs[log.ROBOT_DESCRIPTION_TOPIC][0].data == _URDF
+    assert msgs[log.EVENTS_TOPIC][-1].data == "outcome: success"
+    assert list(msgs[log.JOINT_STATES_TOPIC][3].name) == JOINTS
+    assert len(msgs[log.PLAN_TOPIC][1].poses) == 30
+    static = msgs[log.TF_STATIC_TOPIC][0].transforms
+    assert [(x.header.frame_id, x.child_frame_id) for x in static] == [
+        ("tool0", "grasp"),
+        ("base_link", "branch_base"),
+    ]
+    tf = msgs[log.TF_TOPIC][9].transforms[1]
+    assert (tf.header.frame_id, tf.child_frame_id) == ("shoulder_link", "tool0")
+    assert (tf.header.stamp.sec, tf.header.stamp.nanosec) == (0, 590_000_000)
+    r = tf.transform.rotation
+    np.testing.assert_array_equal(
+        [tf.transform.translation.z, r.x, r.w],
+        viewer["tf"]["p"][9, 1, 2:].tolist() + viewer["tf"]["q"][9, 1, [0, 3]].tolist(),
+    )
+    rod, goal = msgs[log.MARKERS_TOPIC][4].markers
+    assert (rod.ns, rod.type, goal.type, rod.header.frame_id) == ("rod", 4, 2, "base_link")
+    pts = np.array([[p.x, p.y, p.z] for p in rod.points])
+    np.testing.assert_array_equal(pts, viewer["markers"]["rod"][4])
+    assert goal.points == [] and goal.color.a == pytest.approx(0.25)  # float32 colour
+    assert goal.pose.orientation.w == viewer["markers"]["pose"][4, 1, 6]
+
+
+def test_read_log_is_unchanged_by_viewer_topics(tmp_path: Path) -> None:
+    """The report's reader gives the same tables for a log with the viewer topics as for one without (a bag
+    from a real robot has none), and skips their payloads."""
+    d = _trial(np.random.default_rng(7), n=80)
+    plain, full = tmp_path / "plain.mcap", tmp_path / "full.mcap"
+    _write_trial(plain, d)
+    with log.TrialLog(full) as lg:
+        _write_viewer_topics(lg, d)
+        lg.write_event(0.5, log.EVENT_SETTLED)
+        lg.write_path(log.PLAN_TOPIC, 0.5, d["p"][:20], d["q"][:20], "base_link")
+        lg.write_wrenches(d["t"], d["f"], d["tq"], "ft300_sensor")
+        lg.write_poses(log.TOOL_POSE_TOPIC, d["t"], d["p"], d["q"], "base_link")
+        lg.write_poses(log.GRASP_POSE_TOPIC, d["t"], d["p"] + 0.1, d["q"], "base_link")
+        lg.write_joint_states(d["t"], JOINTS, d["j"], d["j"] * 2, d["j"] * 3)
+        lg.write_event(1.0, log.event_replan(1))
+        lg.write_path(log.PLAN_TOPIC, 1.0, d["p"][20:50], d["q"][20:50], "base_link")
+        lg.write_event(3.0, log.event_outcome("success"))
+        lg.write_metadata("trial", {"variant": "force-aware", "start": 1})
+    a, b = log.read_log(plain), log.read_log(full)
+    for name in ("wrench", "tool_pose", "grasp_pose", "joint_states", "events"):
+        assert getattr(a, name).equals(getattr(b, name)), name
+    assert [t for t, _ in a.paths] == [t for t, _ in b.paths] and a.metadata == b.metadata
+    assert b.topics == {**log.TOPIC_TYPES, **log.VIEWER_TOPIC_TYPES} and a.topics == log.TOPIC_TYPES
+    assert not b.truncated and b.skipped_messages == 0
+
+
+def test_viewer_string_topic_is_never_taken_for_events(tmp_path: Path) -> None:
+    """Events are found by type when their topic has another name, but /robot_description (also a String)
+    is neither the events of a log without /events nor a rival that hides a renamed events topic."""
+    no_events, renamed = tmp_path / "no_events.mcap", tmp_path / "renamed.mcap"
+    with log.TrialLog(no_events) as lg:
+        lg.write_robot_description(0.0, _URDF)
+        lg.write_wrench(0.1, [1.0, 2.0, 3.0], [0.0, 0.0, 0.0], "s")
+    assert log.read_log(no_events).events.empty
+    assert log.read_log(no_events, topics=[log.EVENTS_TOPIC]).events.empty
+    with renamed.open("wb") as f, Ros2Writer(f) as w:
+        s = w.register_msgdef(log.STRING_TYPE, log.msgdef(log.STRING_TYPE))
+        w.write_message(log.ROBOT_DESCRIPTION_TOPIC, s, {"data": _URDF}, log_time=0)
+        w.write_message("/trial/events", s, {"data": "slip"}, log_time=5)
+    assert log.read_log(renamed).events["text"].tolist() == ["slip"]
+
+
+def test_viewer_writer_validation(tmp_path: Path) -> None:
+    with log.TrialLog(tmp_path / "t.mcap") as lg:
+        with pytest.raises(ValueError, match="shapes"):
+            lg.write_transforms(np.zeros(2), ["a"], ["b"], np.zeros((2, 2, 3)), np.zeros((2, 1, 4)))
+        with pytest.raises(ValueError, match="child"):
+            lg.write_transforms(np.zeros(1), ["a", "b"], ["c"], np.zeros((1, 2, 3)), np.zeros((1, 2, 4)))
+        with pytest.raises(ValueError, match="unique"):
+            lg.write_markers(np.zeros(1), [_GOAL_SPEC, _GOAL_SPEC], np.zeros((1, 2, 7)), [None, None])
+        with pytest.raises(ValueError, match="points of marker rod/0"):
+            lg.write_markers(np.zeros(1), [_ROD_SPEC], np.zeros((1, 1, 7)), [np.zeros((1, 4, 3))])
+        with pytest.raises(ValueError, match="n_points = 0"):
+            lg.write_markers(np.zeros(1), [_GOAL_SPEC], np.zeros((1, 1, 7)), [np.zeros((1, 1, 3))])
 
 
 def test_optional_joint_arrays_and_single_writes(tmp_path: Path) -> None:
