@@ -81,3 +81,48 @@ def test_quaternion_round_trip() -> None:
         q = q if q[3] >= 0 else -q
         # Exact algebra up to round-off of a 3x3 matrix.
         assert np.allclose(matrix_to_quat_xyzw(quat_xyzw_to_matrix(q)), q, atol=1e-12)
+
+
+def test_link_frames_match_pinocchio_fk(kin: Kinematics) -> None:
+    """The vectorised link transforms equal pinocchio's own per-configuration FK, for every URDF joint."""
+    import pinocchio as pin
+
+    qs = np.random.default_rng(4).uniform(-2 * np.pi, 2 * np.pi, size=(100, 6))
+    links = kin.link_frames(qs)
+    data = kin.model.createData()
+    ids = {name: kin.model.getFrameId(name) for name in links.parents + links.children}
+    for n, q in enumerate(qs):
+        pin.framesForwardKinematics(kin.model, data, q)
+        for i, (parent, child) in enumerate(zip(links.parents, links.children, strict=True)):
+            T = data.oMf[ids[parent]].inverse() * data.oMf[ids[child]]
+            # Closed-form sin/cos of each angle vs pinocchio's products: equal to float round-off (1e-12).
+            assert np.abs(links.p_child_in_parent_m[n, i] - T.translation).max() <= 1e-12
+            R = quat_xyzw_to_matrix(links.quat_parent_child_xyzw[n, i])
+            assert np.linalg.norm(rotation_error(R, T.rotation)) <= 1e-12
+    np.testing.assert_allclose(np.linalg.norm(links.quat_parent_child_xyzw, axis=2), 1.0, atol=1e-14)
+
+
+def test_link_frames_form_the_urdf_tree(kin: Kinematics) -> None:
+    """One transform per URDF joint: every link but the root is a child exactly once, the six arm joints
+    move, and chaining base_link -> tool0 gives the tool0 pose of :meth:`Kinematics.fk`."""
+    links = kin.link_frames(np.zeros(6))
+    assert len(set(links.children)) == len(links.children)
+    assert set(links.parents) - set(links.children) == {"world"}
+    assert int(links.moving.sum()) == 6 and "tool0" in links.children
+    q = np.array([0.3, -1.1, 1.4, -0.5, 1.2, 0.7])
+    links = kin.link_frames(q)
+    parent_of = {c: (p, i) for i, (p, c) in enumerate(zip(links.parents, links.children, strict=True))}
+    T = np.eye(4)
+    frame = "tool0"
+    while frame != "base_link":
+        parent, i = parent_of[frame]
+        step = np.eye(4)
+        step[:3, :3] = quat_xyzw_to_matrix(links.quat_parent_child_xyzw[0, i])
+        step[:3, 3] = links.p_child_in_parent_m[0, i]
+        T, frame = step @ T, parent
+    pose = kin.fk(q)
+    # Six joint products in float64: 1e-12 m and rad.
+    assert np.abs(T[:3, 3] - pose.p_tool_in_base).max() <= 1e-12
+    assert np.linalg.norm(rotation_error(T[:3, :3], pose.R_base_tool)) <= 1e-12
+    with pytest.raises(ValueError, match="shape"):
+        kin.link_frames(np.zeros((2, 5)))
