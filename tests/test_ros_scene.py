@@ -219,3 +219,47 @@ def test_input_validation(kin: Kinematics, tmp_path: Path) -> None:
             frames.write_samples(lg, np.zeros(1), np.zeros((1, 6)), np.zeros((1, 1, 3)))
     with pytest.raises(ValueError, match="V >= 2"):
         flower_on_tip(np.zeros((3, 1, 3)))
+
+
+LAYOUT = Path(__file__).resolve().parents[1] / "configs" / "foxglove-layout.json"
+
+
+def _leaves(node: object) -> list[str]:
+    if isinstance(node, str):
+        return [node]
+    assert isinstance(node, dict) and node["direction"] in ("row", "column")
+    return _leaves(node["first"]) + _leaves(node["second"])
+
+
+def _field_type(type_name: str, path: list[str]) -> str:
+    """The ROS type of a message path (``wrench.force.x``), from rosbags' bundled Humble definitions."""
+    from rosbags.typesys import Stores, get_typestore
+
+    fields = get_typestore(Stores.ROS2_HUMBLE).fielddefs
+    for name in path:
+        node = dict(fields[type_name][1])[name]
+        type_name = node[1] if node[0].name == "NAME" else node[1][0]
+    return type_name
+
+
+def test_foxglove_layout_refers_to_what_the_log_holds() -> None:
+    """The shipped layout: every panel is placed, the 3D panel shows our topics and the URDF from
+    /robot_description in base_link, and each plotted path exists in its topic's ROS type."""
+    import json
+
+    layout = json.loads(LAYOUT.read_text())
+    panels = layout["configById"]
+    assert sorted(_leaves(layout["layout"])) == sorted(panels)
+    topics = {**log.TOPIC_TYPES, **log.VIEWER_TOPIC_TYPES}
+    (three_d,) = [v for k, v in panels.items() if k.startswith("3D!")]
+    assert set(three_d["topics"]) <= set(topics) and three_d["followTf"] == "base_link"
+    urdf = [la for la in three_d["layers"].values() if la["layerId"] == "foxglove.Urdf"]
+    assert [(la["sourceType"], la["topic"]) for la in urdf] == [("topic", log.ROBOT_DESCRIPTION_TOPIC)]
+    plotted = {}
+    for key, panel in panels.items():
+        for item in panel.get("paths", []):
+            topic, *path = item["value"].split(".")
+            plotted[item["value"]] = (key.split("!")[0], _field_type(topics[topic], path))
+    assert plotted == {f"{log.WRENCH_TOPIC}.wrench.force.{a}": ("Plot", "float64") for a in "xyz"} | {
+        f"{log.EVENTS_TOPIC}.data": ("StateTransitions", "string")
+    }
