@@ -87,17 +87,20 @@ def urdf_for_viewer(
 def quat_x_to(direction: np.ndarray) -> np.ndarray:
     """Unit quaternions (n, 4) x, y, z, w turning +x onto each direction (n, 3) along the shortest arc.
 
-    Used for ARROW markers, which point along their pose's x axis. A direction opposite to +x turns by pi
-    about z; a zero direction gives the identity.
+    Used for ARROW markers, which point along their pose's x axis. Exactly opposite to +x: pi about z; a
+    zero direction gives the identity.
     """
     d = np.atleast_2d(np.asarray(direction, dtype=float))
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     u = np.divide(d, norm, out=np.tile([1.0, 0.0, 0.0], (len(d), 1)), where=norm > 0)
-    # q = (ex x u, 1 + ex . u), normalised: half-way quaternion of the two unit vectors.
-    q = np.column_stack([np.zeros(len(u)), -u[:, 2], u[:, 1], 1.0 + u[:, 0]])
-    opposite = q[:, 3] < 1e-12
-    q[opposite] = (0.0, 0.0, 1.0, 0.0)
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+    # Axis ex x u and angle atan2(|ex x u|, ex . u): accurate at every angle, where the half-way form
+    # (ex x u, 1 + ex . u) loses all precision near pi.
+    cross = np.column_stack([np.zeros(len(u)), -u[:, 2], u[:, 1]])
+    s = np.hypot(u[:, 1], u[:, 2])[:, None]  # |ex x u|; hypot: no underflow for tiny components
+    axis = np.divide(cross, s, out=np.tile([0.0, 0.0, 1.0], (len(u), 1)), where=s > 0)
+    half = 0.5 * np.arctan2(s, u[:, :1])  # (n, 1) [rad]
+    q = np.hstack([axis * np.sin(half), np.cos(half)])
+    return q / np.linalg.norm(q, axis=1, keepdims=True)  # subnormal inputs leave the axis a little off unit
 
 
 def flower_on_tip(rod_vertices_in_base_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
