@@ -29,7 +29,6 @@ Typical use, from the simulation::
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -81,7 +80,7 @@ def urdf_for_viewer(
     if mesh_uris == "package":
         return text
     root = example_robot_data_share().resolve().as_uri()  # file:///.../share/example-robot-data
-    return re.sub(r"package://example-robot-data", root, text)
+    return text.replace("package://example-robot-data", root)
 
 
 def quat_x_to(direction: np.ndarray) -> np.ndarray:
