@@ -114,12 +114,37 @@ def flower_on_tip(rod_vertices_in_base_m: np.ndarray) -> tuple[np.ndarray, np.nd
     return v[:, -1].copy(), edge / np.maximum(np.linalg.norm(edge, axis=1, keepdims=True), 1e-12)
 
 
+class _Decimator:
+    """Picks the first sample of each time slot [k period, (k + 1) period), across successive batches.
+
+    Args:
+        period_s: Slot length [s]; None keeps every sample.
+    """
+
+    def __init__(self, period_s: float | None) -> None:
+        if period_s is not None and period_s <= 0:
+            raise ValueError(f"a decimation period must be positive, got {period_s}")
+        self.period_s = period_s
+        self._last_slot = -math.inf  # slot of the last sample picked
+
+    def pick(self, t: np.ndarray) -> np.ndarray:
+        """Indices into ``t`` (increasing times [s]) of the samples to write."""
+        if self.period_s is None:
+            return np.arange(t.shape[0])
+        slot = np.floor(t / self.period_s + 1e-9)  # 1e-9: t = k * period lands in slot k
+        first = np.concatenate([[True], slot[1:] != slot[:-1]]) & (slot > self._last_slot)
+        picked = np.flatnonzero(first)
+        if picked.size:
+            self._last_slot = float(slot[picked[-1]])
+        return picked
+
+
 class SceneFrames:
     """Writes the viewer topics of one trial log (module docstring): build once per log, then call
     :meth:`write_static` at the start and :meth:`write_samples` for each batch of samples.
 
-    The only state is the last marker slot written, so that batches streamed one after another still give one
-    marker array per ``marker_period_s``.
+    The only state is the last time slot written per topic, so that batches streamed one after another still
+    give one marker array per ``marker_period_s`` (and one /tf message per ``tf_period_s``).
 
     Args:
         kinematics: The UR5 model (shared between logs; only read).
@@ -131,6 +156,8 @@ class SceneFrames:
         camera_direction_in_base: Camera viewing direction, (3,) (normalised here).
         rod_width_m: Line width of the rod's LINE_STRIP [m] (its diameter).
         marker_period_s: Time between marker arrays [s].
+        tf_period_s: Time between /tf messages [s]; None (default): every sample. Each /tf message costs
+            about as much to write as a wrench sample, so 0.02 (50 Hz) halves what /tf adds to a trial.
         urdf: URDF text for /robot_description (default :func:`urdf_for_viewer`).
     """
 
@@ -146,6 +173,7 @@ class SceneFrames:
         camera_direction_in_base: np.ndarray | None = None,
         rod_width_m: float = 0.012,
         marker_period_s: float = DEFAULT_MARKER_PERIOD_S,
+        tf_period_s: float | None = None,
         urdf: str | None = None,
     ) -> None:
         if marker_period_s <= 0 or rod_width_m <= 0 or goal_radius_m <= 0:
@@ -166,7 +194,8 @@ class SceneFrames:
         self.rod_width_m = float(rod_width_m)
         self.marker_period_s = float(marker_period_s)
         self.urdf = urdf if urdf is not None else urdf_for_viewer()
-        self._last_slot = -math.inf  # marker slot floor(t / period) of the last marker array written
+        self._markers = _Decimator(self.marker_period_s)
+        self._tf = _Decimator(tf_period_s)
 
     @classmethod
     def from_config(
@@ -177,6 +206,7 @@ class SceneFrames:
         camera_in_base_m: np.ndarray | None = None,
         camera_direction_in_base: np.ndarray | None = None,
         marker_period_s: float = DEFAULT_MARKER_PERIOD_S,
+        tf_period_s: float | None = None,
         urdf: str | None = None,
     ) -> SceneFrames:
         """From an experiment config: grasp offset, branch base, rod diameter, goal centre and radius (the
@@ -191,6 +221,7 @@ class SceneFrames:
             camera_direction_in_base=camera_direction_in_base,
             rod_width_m=2.0 * cfg.branch.radius_m,
             marker_period_s=marker_period_s,
+            tf_period_s=tf_period_s,
             urdf=urdf,
         )
 
@@ -224,7 +255,7 @@ class SceneFrames:
         flower_in_base_m: np.ndarray | None = None,
         flower_normal_in_base: np.ndarray | None = None,
     ) -> None:
-        """Write /tf for every sample and /branch/markers once per marker period.
+        """Write /tf at every sample (or once per ``tf_period_s``) and /branch/markers once per period.
 
         Args:
             log: The open trial log.
@@ -244,16 +275,18 @@ class SceneFrames:
             raise ValueError(f"q_rad must have shape ({n}, 6), got {q.shape}")
         if n == 0:
             return
-        links = self.kinematics.link_frames(q)
-        moving = np.flatnonzero(links.moving)
-        log.write_transforms(
-            t,
-            [links.parents[i] for i in moving],
-            [links.children[i] for i in moving],
-            links.p_child_in_parent_m[:, moving],
-            links.quat_parent_child_xyzw[:, moving],
-        )
-        pick = self._marker_samples(t)
+        tf_pick = self._tf.pick(t)
+        if tf_pick.size:
+            links = self.kinematics.link_frames(q[tf_pick])
+            moving = np.flatnonzero(links.moving)
+            log.write_transforms(
+                t[tf_pick],
+                [links.parents[i] for i in moving],
+                [links.children[i] for i in moving],
+                links.p_child_in_parent_m[:, moving],
+                links.quat_parent_child_xyzw[:, moving],
+            )
+        pick = self._markers.pick(t)
         if pick.size:
             rod = None if rod_vertices_in_base_m is None else _samples(rod_vertices_in_base_m, n, "rod")[pick]
             flower = (
@@ -268,15 +301,6 @@ class SceneFrames:
                 flower, tip_normal = flower_on_tip(rod)
                 normal = tip_normal if normal is None else normal
             self._write_markers(log, t[pick], rod, flower, normal)
-
-    def _marker_samples(self, t: np.ndarray) -> np.ndarray:
-        """Indices of the first sample in each marker slot not written yet."""
-        slot = np.floor(t / self.marker_period_s + 1e-9)  # 1e-9: t = k * period lands in slot k
-        first = np.concatenate([[True], slot[1:] != slot[:-1]]) & (slot > self._last_slot)
-        pick = np.flatnonzero(first)
-        if pick.size:
-            self._last_slot = float(slot[pick[-1]])
-        return pick
 
     def _write_markers(
         self,

@@ -32,6 +32,9 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=100.0, help="Logging rate [Hz].")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--viewer", action="store_true", help="Also write /tf, /tf_static, URDF and markers.")
+    ap.add_argument(
+        "--tf-period", type=float, default=None, help="With --viewer: /tf period [s] (default: every sample)."
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     n = int(args.seconds * args.rate)
@@ -48,7 +51,9 @@ def main() -> None:
         for _ in range(args.repeats):
             start = time.perf_counter()
             with log.TrialLog(path) as lg:
-                frames = SceneFrames.from_config(ExperimentConfig(), kin) if kin is not None else None
+                frames = None
+                if kin is not None:
+                    frames = SceneFrames.from_config(ExperimentConfig(), kin, tf_period_s=args.tf_period)
                 if frames is not None:
                     frames.write_static(lg, 0.0)
                 for lo in range(0, n, batch):
@@ -64,7 +69,8 @@ def main() -> None:
             log.read_log(path)
             reads.append(time.perf_counter() - start)
         size = path.stat().st_size
-    msgs = 4 * n + (n + int(args.seconds * 20) + 2 if args.viewer else 0)
+    n_tf = n if args.tf_period is None else int(round(args.seconds / args.tf_period))
+    msgs = 4 * n + (n_tf + int(args.seconds * 20) + 2 if args.viewer else 0)
     w, r = statistics.median(writes), statistics.median(reads)
     what = "4 recorded + 4 viewer topics" if args.viewer else "4 topics"
     print(f"{args.seconds:g} s at {args.rate:g} Hz, {what}: {msgs} messages, {size / 1e6:.2f} MB")

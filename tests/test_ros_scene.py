@@ -263,3 +263,18 @@ def test_foxglove_layout_refers_to_what_the_log_holds() -> None:
     assert plotted == {f"{log.WRENCH_TOPIC}.wrench.force.{a}": ("Plot", "float64") for a in "xyz"} | {
         f"{log.EVENTS_TOPIC}.data": ("StateTransitions", "string")
     }
+
+
+def test_tf_decimation(tmp_path: Path, kin: Kinematics) -> None:
+    """tf_period_s = 0.02 s: one /tf message per 20 ms slot at its first sample, across batch boundaries."""
+    frames = SceneFrames.from_config(CFG, kin, tf_period_s=0.02)
+    t = np.arange(300) * 0.01
+    q = np.tile(CFG.scene.ik_seed_q_rad, (300, 1))
+    path = tmp_path / "t.mcap"
+    with log.TrialLog(path) as lg:
+        for lo in range(0, 300, 37):
+            frames.write_samples(lg, t[lo : lo + 37], q[lo : lo + 37])
+    stamps = [t for t, _ in _read(path)[log.TF_TOPIC]]
+    np.testing.assert_allclose(stamps, np.arange(150) * 0.02, rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="positive"):
+        SceneFrames.from_config(CFG, kin, tf_period_s=0.0)
