@@ -108,6 +108,7 @@ def execute_plan(
     fps = VIDEO_FPS if video_path else None
     with atomic_path(mcap_path) as tmp, mlog.TrialLog(tmp) as log:
         log.write_metadata("config", {"digest": cfg.digest(), "seed": str(seed)})
+        sim.start_log(log)
         log.write_event(st.t_s, mlog.EVENT_SETTLED)
         log.write_path(mlog.PLAN_TOPIC, st.t_s, plan.p_grasp_in_base, plan.quat_xyzw, "base_link")
         log.write_event(st.t_s, mlog.event_plan(0))

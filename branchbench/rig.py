@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from branchbench.model import BranchModel
     from branchbench.planner import Planner
     from branchbench.safety_map import SafetyMap
-    from branchbench.simulation import Simulation
+    from branchbench.simulation import Simulation, Viewer
     from branchbench.trial import TrialResult, TrialSpec
 
 #: Compiled simulations kept per rig (start x jittered stiffness); the oldest is dropped beyond this.
@@ -118,9 +118,29 @@ class TrialRig:
         if key not in self._sims:
             if len(self._sims) >= _MAX_SIMULATIONS:
                 self._sims.popitem(last=False)
-            self._sims[key] = Simulation.build(tcfg, np.random.default_rng(0), self.rest_vertices(start_task))
+            sim = Simulation.build(tcfg, np.random.default_rng(0), self.rest_vertices(start_task))
+            sim.attach_viewer(self._viewer(sim))
+            self._sims[key] = sim
         self._sims.move_to_end(key)
         return self._sims[key]
+
+    def _viewer(self, sim: Simulation) -> Viewer:
+        """The 3D-viewer topics of this rig's trial logs: the robot, the rod, the flower, the camera."""
+        from branchbench.ros_scene import SceneFrames
+        from branchbench.simulation import Viewer
+
+        goal = np.array(self.cfg.campaign.goal_m)
+        camera = self.task.camera_in_base_m
+        frames = SceneFrames.from_config(
+            self.cfg, sim.kin, camera_in_base_m=camera, camera_direction_in_base=goal - camera
+        )
+        return Viewer(
+            frames,
+            sim.scene.geometry,
+            self.cfg.branch.grasp_arc_length_m,
+            self.task.flower_arc_m,
+            self.task.flower_normal_in_tool,
+        )
 
     def run(self, spec: TrialSpec, log: TrialLog | None = None) -> TrialResult:
         """Run one trial of the campaign (its branch jitter drawn from the spec's seed)."""

@@ -240,9 +240,13 @@ class SceneFrames:
         return parents, children, p, q
 
     def write_static(self, log: TrialLog, t_s: float) -> None:
-        """Write /robot_description and /tf_static once, at ``t_s`` [s] (the start of the log)."""
+        """Write /robot_description and /tf_static once, at ``t_s`` [s], the start of a log; the sample
+        rates start over there (one SceneFrames serves the successive trials of a simulation, whose time
+        restarts at each reset)."""
         log.write_robot_description(t_s, self.urdf)
         log.write_static_transforms(t_s, *self.static_transforms())
+        self._markers = _Decimator(self.marker_period_s)
+        self._tf = _Decimator(self._tf.period_s)
 
     # -- samples ------------------------------------------------------------------------------------------
 

@@ -322,6 +322,7 @@ class _TrialRun:
         state = self.sim.reset_to_start(start, self.start_task.rest.quat_start_xyzw, rng=self.sensor_rng)
         self.t0, self.start_force = state.t_s, state.grasp_force_true_n
         if self.log is not None:
+            self.sim.start_log(self.log)
             self.log.write_event(self.t0, "settled")
         if first_waypoints is not None:
             p_way, q_way = first_waypoints

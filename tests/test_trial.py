@@ -119,3 +119,26 @@ def test_execute_replan_cli(low_bound_cfg: ExperimentConfig, tmp_path: Path) -> 
 
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["replans"] >= 1 and summary["variant"] == "force-aware"
+
+
+def test_trial_logs_replay_in_ros_tools(low_bound_cfg: ExperimentConfig, tmp_path: Path) -> None:
+    """Every topic of a campaign trial's log decodes with an independent reader (rosbags' ROS 2 type
+    store), the viewer topics included, for successive trials run on one simulation."""
+    pytest.importorskip("rosbags")
+    from rosbags.highlevel import AnyReader
+
+    rig = TrialRig(low_bound_cfg)
+    for k in (1, 2):
+        path = tmp_path / f"t{k}.mcap"
+        with TrialLog(path) as log:
+            result = rig.run(TrialSpec("informed", 1, k, trial_seed(low_bound_cfg.campaign.seed, 1, k)), log)
+        counts: dict[str, int] = {}
+        with AnyReader([path]) as reader:
+            for conn, _, raw in reader.messages():
+                reader.deserialize(raw, conn.msgtype)
+                counts[conn.topic] = counts.get(conn.topic, 0) + 1
+        assert counts["/robot_description"] == 1 and counts["/tf_static"] == 1
+        n = counts["/force_torque_sensor_broadcaster/wrench"]
+        assert counts["/tf"] == n and counts["/joint_states"] == n
+        # Markers at 20 Hz over the trial's motion, in each trial (the rate starts over with each log).
+        assert abs(counts["/branch/markers"] - 20 * result.motion_time_s) <= 3
