@@ -94,6 +94,8 @@ class RunContext:
         grasp_offset_m: tool0 -> grasp point along tool0 z, for poses computed from joint states [m].
         info: Run facts for the summary (seed, config digest, git revision, ...).
         source: Where the config came from ("run.json", "config", "defaults").
+        load_basis: What the force reading is a load of (stated in every force verdict).
+        config: The run's config when it is known (run.json or --config): the model figure needs it.
     """
 
     goal_m: np.ndarray
@@ -105,6 +107,8 @@ class RunContext:
     grasp_offset_m: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
     source: str = "defaults"
+    load_basis: str = ""
+    config: ExperimentConfig | None = None
 
     @classmethod
     def from_config(
@@ -121,7 +125,18 @@ class RunContext:
             grasp_offset_m=float(cfg.scene.grasp_offset_m),
             info=dict(info or {}),
             source=source,
+            load_basis=load_basis(cfg),
+            config=cfg if source != "defaults" else None,
         )
+
+
+def load_basis(cfg: ExperimentConfig) -> str:
+    """What the wrist reading of a run measures, in words: the load the bound tests."""
+    if cfg.branch.rest_shape == "start":
+        return "the absolute load: the branch is at rest where it is grasped, so the reading is the load"
+    if cfg.sensing.tare:
+        return "the change of load since the start: the sensor is tared under the preloaded start"
+    return "the absolute load, the preloaded start included (sensor not tared)"
 
 
 def load_context(run_dir: Path, config: ExperimentConfig | None = None) -> RunContext:
@@ -639,13 +654,20 @@ def _write_report(
         paths += report_figures.write_figures(trials, ctx, out)
     except (OSError, ValueError) as err:
         raise BranchbenchError(f"{out}: writing figures failed: {err}") from None
-    checks = report_tables.check_claims(trials, ctx.threshold_n, ctx.slip_force_n, ctx.threshold_mode)
+    if ctx.config is not None and source == "trials.csv" and (trials["log_path"] != "").any():
+        from branchbench.report_model import model_vs_sim_figure
+
+        paths.append(model_vs_sim_figure(trials, ctx.config, out / "model_vs_sim.png"))
+    checks = report_tables.check_claims(
+        trials, ctx.threshold_n, ctx.slip_force_n, ctx.threshold_mode, ctx.load_basis
+    )
     info = {
         "source": where,
         "config": ctx.source,
         "goal": "[" + ", ".join(f"{v:.3g}" for v in ctx.goal_m) + "] m",
         "force bound": f"{ctx.threshold_n:g} N ({ctx.threshold_mode})",
         "slip force": f"{ctx.slip_force_n:g} N",
+        "load the bound tests": ctx.load_basis or "not known (no config)",
         **ctx.info,
     }
     summary = out / "summary.md"

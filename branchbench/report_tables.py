@@ -97,6 +97,9 @@ def _row(variant: str, start: Any, xyz: np.ndarray, dist: float, ts: pd.DataFram
     tt, tt_sd = _mean_sd(ts["trial_time_s"])
     rp, rp_sd = _mean_sd(ts["replans"])
     go, _ = _mean_sd(ts.loc[ok, "goal_offset_m"])
+    fa, fa_sd = (
+        _mean_sd(ts["flower_camera_angle_deg"]) if "flower_camera_angle_deg" in ts else (math.nan,) * 2
+    )
     row: dict[str, Any] = {
         "variant": variant,
         "start": start,
@@ -116,6 +119,8 @@ def _row(variant: str, start: Any, xyz: np.ndarray, dist: float, ts: pd.DataFram
         "trial_time_sd_s": tt_sd,
         "replans": rp,
         "replans_sd": rp_sd,
+        "flower_angle_deg": fa,
+        "flower_angle_sd_deg": fa_sd,
     }
     row.update(_paper_cells(variant, start, xyz))
     return row
@@ -214,6 +219,7 @@ _HEADERS = (
     "Planning time (s)",
     "Replanning attempts",
     "Success",
+    "Flower-camera angle (deg)",
 )
 
 
@@ -234,6 +240,7 @@ def _cells(r: pd.Series) -> list[tuple[str, str]]:
         ),
         (_pm(r["replans"], r["replans_sd"], 1), _pm(r["paper_replans"], r["paper_replans_sd"], 2)),
         (_success_cell(r), _paper_success_cell(r)),
+        (_pm(r["flower_angle_deg"], r["flower_angle_sd_deg"], 1), "–"),
     ]
 
 
@@ -241,7 +248,9 @@ CAPTION = (
     "Per start: mean ± sd over all trials (path length of the executed grasp-point path, planning time = "
     "simulated trial time from start to end, replans), goal offset over the successful trials; success = "
     "grasp point within the goal radius with the branch held. Total: success rate with its Wilson 95 % "
-    "interval. Paper values: the paper's Table I (force-aware planner only), matched to a start by its "
+    "interval. Flower-camera angle: between the flower's facing direction and its line of sight to the "
+    "camera at the end of the trial (beyond the paper, which reports no angle; success stays its rule, about "
+    "position only). Paper values: the paper's Table I (force-aware planner only), matched to a start by its "
     "position."
 )
 
@@ -359,7 +368,11 @@ def _peak_column(trials: pd.DataFrame, threshold_mode: str) -> pd.Series:
 
 
 def check_claims(
-    trials: pd.DataFrame, threshold_n: float, slip_force_n: float, threshold_mode: str
+    trials: pd.DataFrame,
+    threshold_n: float,
+    slip_force_n: float,
+    threshold_mode: str,
+    load_basis: str = "",
 ) -> list[ClaimCheck]:
     """Check each claim of :data:`branchbench.paper_data.CLAIMS` against the trials.
 
@@ -368,9 +381,13 @@ def check_claims(
         threshold_n: The run's force bound [N].
         slip_force_n: The run's slip force [N].
         threshold_mode: "per_axis" or "norm" (which peak the force claims use).
+        load_basis: What that reading is a load of (e.g. the absolute load on a branch at rest when
+            grasped, or the change since a preloaded start); stated in every force verdict.
     """
     peak = _peak_column(trials, threshold_mode)
     what = "peak max-axis |F_i|" if threshold_mode != "norm" else "peak |F|"
+    if load_basis:
+        what = f"{what} ({load_basis})"
     checks = []
     for claim in paper_data.CLAIMS:
         sel = trials["variant"] == claim.variant
@@ -518,6 +535,36 @@ def summary_markdown(
         if c.rule:
             lines += ["", f"*Rule:* {c.rule}."]
         lines.append("")
+    lines += flower_markdown(trials)
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(lines)
+
+
+def flower_markdown(trials: pd.DataFrame) -> list[str]:
+    """The flower-camera angle at the end of the trials, per variant (beyond the paper)."""
+    if "flower_camera_angle_deg" not in trials:
+        return []
+    lines = [
+        "## The flower and the camera (beyond the paper)",
+        "",
+        "Angle between the flower's facing direction and its line of sight to the camera at the end of each "
+        "trial [deg]. The paper's task is to turn the flower towards the camera; its success rule (and ours) "
+        "is about the grasp point's position only, so this is reported beside it.",
+        "",
+        "| variant | trials | median | 25-75 % | max | successes within 10 deg |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in ordered_variants(list(trials["variant"].unique())):
+        tv = trials[trials["variant"] == v]
+        a = pd.to_numeric(tv["flower_camera_angle_deg"], errors="coerce")
+        ok = tv["success"].astype(bool)
+        if a.dropna().empty:
+            lines.append(f"| {v} | {len(tv)} | – | – | – | – |")
+            continue
+        q1, q2, q3 = a.quantile([0.25, 0.5, 0.75])
+        within = int(((a <= 10.0) & ok).sum())
+        lines.append(
+            f"| {v} | {len(tv)} | {q2:.1f} | {q1:.1f}-{q3:.1f} | {a.max():.1f} | {within}/{int(ok.sum())} |"
+        )
+    return lines + [""]
