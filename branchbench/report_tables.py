@@ -246,7 +246,8 @@ def _cells(r: pd.Series) -> list[tuple[str, str]]:
 
 CAPTION = (
     "Per start: mean ± sd over all trials (path length of the executed grasp-point path, planning time = "
-    "simulated trial time from start to end, replans), goal offset over the successful trials; success = "
+    "trial time from start to end, simulated motion plus planning compute as the 400 s limit counts it, "
+    "replans), goal offset over the successful trials; success = "
     "grasp point within the goal radius with the branch held. Total: success rate with its Wilson 95 % "
     "interval. Flower-camera angle: between the flower's facing direction and its line of sight to the "
     "camera at the end of the trial (beyond the paper, which reports no angle; success stays its rule, about "
@@ -417,7 +418,11 @@ def _c_baseline(claim, tv, pk, n, what, thr, slip_n) -> ClaimCheck:
             measured += (
                 f" After the slip the force reading settles at median |F| {after.median():.1f} N "
                 f"(max {after.max():.1f} N, {len(after)} logged slips)"
-                "; the paper's trace drops to zero."
+                + (
+                    "; it drops to about zero, as the paper's does."
+                    if after.median() < 5.0
+                    else "; the paper's trace drops to zero."
+                )
             )
     verdict = "agrees" if slips >= n / 2 else ("partly" if slips > 0 else "disagrees")
     return ClaimCheck(
