@@ -1,3 +1,8 @@
 """branchbench: force-aware branch manipulation experiments in simulation."""
 
 __version__ = "0.1.0"
+
+from branchbench import startup as _startup  # noqa: E402  (first, so Ctrl-C during imports is one line)
+
+if _startup.started_as_cli():
+    _startup.guard()

@@ -1,37 +1,42 @@
 """Many trials: the (variant, start, trial) grid, executors (local processes or Dask), resume.
 
-Layout of a campaign directory::
-
-    run.json                         resolved config, its digest, campaign seed, versions, git, machine
-    trials.csv                       one row per finished trial (rewritten atomically after each trial)
-    mcap/<variant>-s<start>-t<trial>.mcap
+The run directory (layout, lock, ``--fresh``, resume checks) is :mod:`branchbench.run_dir`.
 
 Every trial is a pure function of (config, spec): its seeds derive from the campaign seed and its
 (start, trial) numbers, so results do not depend on the worker count or the completion order, and
 rows are written sorted. Re-running the same command finishes only the missing trials.
+
+Workers die with the campaign process (:mod:`branchbench.lifeline`), so a killed campaign leaves nothing
+running that could write into a directory a resumed campaign now owns.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from branchbench.atomic import write_bytes
-from branchbench.config import ExperimentConfig, config_from_dict
-from branchbench.errors import BranchbenchError, ConfigError
-from branchbench.provenance import provenance
+from branchbench.atomic import atomic_path
+from branchbench.config import ExperimentConfig
+from branchbench.errors import BranchbenchError, ConfigError, DiskFullError, OutputPathError
+from branchbench.run_dir import (
+    MCAP_DIR,
+    MCAP_TEMP_SUFFIX,
+    RUN_JSON,
+    TRIALS_CSV,
+    mcap_path,
+    open_run_dir,
+    row_key,
+    write_rows,
+)
 from branchbench.trial import OUTCOMES, VARIANT_INDEX, TrialResult, TrialSpec, trial_seed
 
-TRIALS_CSV = "trials.csv"
-RUN_JSON = "run.json"
-MCAP_DIR = "mcap"
+__all__ = ["MCAP_DIR", "RUN_JSON", "TRIALS_CSV", "CampaignSummary", "run_campaign", "run_one", "trial_specs"]
 
 #: Progress callback: (done, total, successes per variant, {variant: finished}).
 CampaignProgress = Callable[[int, int, dict[str, int], dict[str, int]], None]
@@ -63,64 +68,6 @@ def trial_specs(
     ]
 
 
-def _sort_key(row: dict[str, Any]) -> tuple[int, int, int]:
-    return VARIANT_INDEX[row["variant"]], int(row["start"]), int(row["trial"])
-
-
-def read_rows(out_dir: Path) -> list[dict[str, Any]]:
-    """Finished rows of ``trials.csv`` (empty when absent)."""
-    import pandas as pd
-
-    path = out_dir / TRIALS_CSV
-    if not path.is_file():
-        return []
-    try:
-        df = pd.read_csv(path, keep_default_na=False)
-    except (OSError, ValueError) as err:
-        raise BranchbenchError(f"{path}: unreadable trials table: {err}") from None
-    return df.to_dict("records")
-
-
-def write_rows(out_dir: Path, rows: Iterable[dict[str, Any]]) -> None:
-    """Rewrite ``trials.csv`` atomically, sorted canonically (so worker count and order do not matter)."""
-    import pandas as pd
-
-    ordered = sorted(rows, key=_sort_key)
-    df = pd.DataFrame(ordered, columns=list(TrialResult.__dataclass_fields__))
-    write_bytes(out_dir / TRIALS_CSV, df.to_csv(index=False, float_format="%.6g").encode())
-
-
-def prepare_run_dir(cfg: ExperimentConfig, out_dir: Path, fresh: bool) -> None:
-    """Create ``out_dir`` or check it belongs to this config; refuse unwritable or mismatched dirs."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / MCAP_DIR).mkdir(exist_ok=True)
-    except OSError as err:
-        raise BranchbenchError(f"{out_dir}: cannot create output directory: {err.strerror}") from None
-    if not os.access(out_dir, os.W_OK):
-        raise BranchbenchError(f"{out_dir}: output directory is not writable")
-    run = out_dir / RUN_JSON
-    for part in (out_dir / MCAP_DIR).glob("*.mcap.part"):  # trials cut short by a crash: rerun below
-        part.unlink(missing_ok=True)
-    if fresh:
-        for p in [out_dir / TRIALS_CSV, run, *(out_dir / MCAP_DIR).glob("*.mcap*")]:
-            p.unlink(missing_ok=True)
-    if run.is_file():
-        try:
-            old = json.loads(run.read_text())
-            old_cfg = config_from_dict(old["config"], source=str(run))
-        except (OSError, ValueError, KeyError) as err:
-            raise BranchbenchError(f"{run}: unreadable run record ({err}); use --fresh") from None
-        if old_cfg.trials_digest() != cfg.trials_digest():
-            raise ConfigError(
-                f"{out_dir}: holds a run of a different config (digest {old_cfg.trials_digest()[:12]} vs "
-                f"{cfg.trials_digest()[:12]}); use --fresh to start over or another --out"
-            )
-    else:
-        meta = provenance(cfg, cfg.campaign.seed, campaign_seed=cfg.campaign.seed)
-        write_bytes(run, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
-
-
 # ------------------------------------------------------------------------------------------- workers
 _WORKER: dict[str, Any] = {}
 
@@ -141,9 +88,7 @@ def run_one(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, 
     from branchbench.log import TrialLog
 
     rig = _worker_context(cfg)["rig"]
-    final = out_dir / MCAP_DIR / f"{spec.key}.mcap"
-    tmp = final.with_suffix(".mcap.part")
-    with TrialLog(tmp) as log:
+    with atomic_path(mcap_path(out_dir, spec), suffix=MCAP_TEMP_SUFFIX) as tmp, TrialLog(tmp) as log:
         log.write_metadata(
             "trial",
             {
@@ -155,15 +100,25 @@ def run_one(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, 
             },
         )
         result = rig.run(spec, log)
-    os.replace(tmp, final)
     return result.row()
 
 
-def _run_one_safe(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, Any]:
-    """:func:`run_one`, turning any unexpected exception into an ``error`` row (the campaign goes on)."""
+def _run_one_safe(
+    cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path, parent_pid: int | None = None
+) -> dict[str, Any]:
+    """:func:`run_one`, turning an unexpected exception into an ``error`` row (the campaign goes on).
+
+    A full disk or an unsafe output path is not the trial's fault: it stops the campaign (rows finished so
+    far are kept) instead of turning every remaining trial into an ``error`` row. ``parent_pid``: tie this
+    process's life to that process when it is our parent (a Dask LocalCluster worker).
+    """
+    if parent_pid is not None and os.getppid() == parent_pid:
+        from branchbench.lifeline import die_with_parent
+
+        die_with_parent(parent_pid)
     try:
         return run_one(cfg, spec, out_dir)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, DiskFullError, OutputPathError):
         raise
     except Exception as err:  # noqa: BLE001 (a trial must never take the campaign down)
         return _error_row(cfg, spec, f"{type(err).__name__}: {err}")
@@ -188,11 +143,14 @@ def _error_row(cfg: ExperimentConfig, spec: TrialSpec, reason: str) -> dict[str,
     }
 
 
-def _init_worker() -> None:
-    # Workers ignore Ctrl-C: the parent handles it and cancels the pool.
+def _init_worker(parent_pid: int) -> None:
+    # Workers ignore Ctrl-C (the parent handles it and cancels the pool) and die with the parent.
     import signal
 
+    from branchbench.lifeline import die_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent_pid)
 
 
 @dataclass(frozen=True)
@@ -218,14 +176,31 @@ def run_campaign(
     fresh: bool = False,
     progress: CampaignProgress | None = None,
 ) -> CampaignSummary:
-    """Run every spec not already in ``out_dir/trials.csv``; resumable after Ctrl-C or SIGKILL."""
+    """Run every spec not already in ``out_dir/trials.csv``; resumable after Ctrl-C or SIGKILL.
+
+    The directory is locked for the whole call (a second campaign on it is refused at once) and checked
+    before any trial runs (:func:`branchbench.run_dir.open_run_dir`).
+    """
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
-    prepare_run_dir(cfg, out_dir, fresh)
-    rows = {
-        TrialSpec(r["variant"], int(r["start"]), int(r["trial"]), int(r["seed"])).key: r
-        for r in read_rows(out_dir)
-    }
+    lock, rows = open_run_dir(cfg, out_dir, fresh, specs)
+    try:
+        return _run_locked(cfg, out_dir, specs, rows, workers, executor, address, progress, t0)
+    finally:
+        lock.release()
+
+
+def _run_locked(
+    cfg: ExperimentConfig,
+    out_dir: Path,
+    specs: Sequence[TrialSpec],
+    rows: dict[str, dict[str, Any]],
+    workers: int | None,
+    executor: str,
+    address: str | None,
+    progress: CampaignProgress | None,
+    t0: float,
+) -> CampaignSummary:
     todo = [s for s in specs if s.key not in rows]
     skipped = len(specs) - len(todo)
     wanted = {s.key for s in specs}
@@ -241,8 +216,7 @@ def run_campaign(
 
     def record(row: dict[str, Any]) -> None:
         nonlocal done
-        key = TrialSpec(row["variant"], int(row["start"]), int(row["trial"]), int(row["seed"])).key
-        rows[key] = row
+        rows[row_key(row)] = row
         write_rows(out_dir, rows.values())
         done += 1
         v = row["variant"]
@@ -273,15 +247,19 @@ def _prebuild_cache(cfg: ExperimentConfig) -> None:
     from branchbench.rig import TrialRig
 
     rig = TrialRig(cfg)
-    for start_task in rig.task.starts:
-        rig.safety_map(start_task)
+    if rig.task_error is None:
+        for start_task in rig.task.starts:
+            rig.safety_map(start_task)
 
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:
     import multiprocessing as mp
 
     return ProcessPoolExecutor(
-        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(os.getpid(),),
     )
 
 
@@ -369,20 +347,21 @@ def _run_dask(
         raise BranchbenchError(
             "the Dask executor needs dask.distributed: pip install 'branchbench[dask]'"
         ) from None
+    from branchbench.dask_connect import connect
+
     cluster = None
     if address:
-        try:
-            client = Client(address, timeout="10s")
-        except OSError as err:
-            raise BranchbenchError(f"--address {address}: cannot reach the Dask scheduler: {err}") from None
+        client = connect(address)
     else:
         cluster = LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
         )
         client = Client(cluster)
     try:
+        parent = None if address else os.getpid()  # LocalCluster workers are our children
         futures = [
-            client.submit(_run_one_safe, cfg, spec, out_dir, pure=False, key=spec.key) for spec in todo
+            client.submit(_run_one_safe, cfg, spec, out_dir, parent, pure=False, key=spec.key)
+            for spec in todo
         ]
         for fut in as_completed(futures):
             record(fut.result())

@@ -1,23 +1,78 @@
 """Command line: parse, load config, call the core, map errors to exit codes. Typer only.
 
 Every command takes ``--config`` (default ``configs/paper.toml``); its other flags override the config.
-A :class:`~branchbench.errors.BranchbenchError` becomes one line on stderr and its exit code.
+A :class:`~branchbench.errors.BranchbenchError` or a bad flag becomes one line on stderr and its exit code
+(bad input: 2); Ctrl-C at any moment, start-up included (:mod:`branchbench.startup`), exits 130 with one
+line.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from typer.core import TyperGroup
 
 from branchbench.config import DEFAULT_CONFIG, ExperimentConfig, load_config, with_overrides
 from branchbench.errors import BranchbenchError, ConfigError
+from branchbench.startup import EXIT_INTERRUPTED, MESSAGE
+
+
+def _click_exceptions() -> list[Any]:
+    """The exception modules of the click that typer runs on (vendored as typer._click since 0.2x)."""
+    import importlib
+
+    mods = []
+    for name in ("typer._click.exceptions", "click.exceptions"):
+        try:
+            mods.append(importlib.import_module(name))
+        except ImportError:
+            pass
+    return mods
+
+
+class _OneLineErrors(TyperGroup):
+    """Click's usage errors (bad flag values, unknown options) as one line, like BranchbenchError; Ctrl-C
+    anywhere (typer turns it into exit 130) as one line too."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        try:
+            rv = super().main(args, prog_name, complete_var, False, windows_expand_args, **extra)
+        except Exception as err:
+            mods = _click_exceptions()
+            if isinstance(err, tuple(getattr(m, "NoArgsIsHelpError", ()) for m in mods)):
+                err.show()  # type: ignore[attr-defined]  # the help text, as asked for
+                sys.exit(err.exit_code)  # type: ignore[attr-defined]
+            if isinstance(err, tuple(m.ClickException for m in mods)):
+                message = " ".join(err.format_message().split())  # type: ignore[attr-defined]
+                typer.echo(f"branchbench: error: {message}", err=True)
+                sys.exit(err.exit_code)  # type: ignore[attr-defined]
+            if not isinstance(err, (*(getattr(m, "Abort", ()) for m in mods), typer.Abort)):
+                raise
+            rv = EXIT_INTERRUPTED  # EOF on a prompt, or Ctrl-C seen by click
+        if rv == EXIT_INTERRUPTED:
+            typer.echo(MESSAGE, err=True)
+        if not standalone_mode:
+            return rv
+        sys.exit(rv if isinstance(rv, int) else 0)
+
 
 app = typer.Typer(
     name="branchbench",
+    cls=_OneLineErrors,
     help="Force-aware branch manipulation experiments: geometric branch model and safety map, "
     "constrained RRT*, MuJoCo UR5 trials, campaigns and reports. Units: m, s, N, Pa, rad.",
     no_args_is_help=True,
@@ -33,26 +88,37 @@ def _root() -> None:
 
 
 ConfigOpt = Annotated[Path, typer.Option("--config", "-c", help="Experiment TOML file.", show_default=True)]
-SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (overrides the config).")]
+SeedOpt = Annotated[
+    int | None, typer.Option("--seed", min=0, help="Random seed, >= 0 (overrides the config).")
+]
 
 
 @contextmanager
 def user_errors() -> Iterator[None]:
-    """Turn BranchbenchError (and Ctrl-C) into a one-line message and an exit code."""
+    """Turn BranchbenchError into a one-line message and its exit code. (Ctrl-C: typer makes it exit 130,
+    and :class:`_OneLineErrors` says so in one line.)"""
     try:
         yield
     except BranchbenchError as err:
-        typer.echo(f"branchbench: error: {err}", err=True)
+        typer.echo(f"branchbench: error: {' '.join(str(err).split())}", err=True)
         raise typer.Exit(err.exit_code) from None
-    except KeyboardInterrupt:
-        typer.echo("branchbench: interrupted", err=True)
-        raise typer.Exit(130) from None
+
+
+FLAG_OF = {
+    "safety_map.samples": "--samples",
+    "safety_map.seed": "--seed",
+    "safety_map.out_dir": "--out",
+    "planner.variant": "--variant",
+    "campaign.seed": "--seed",
+    "campaign.out_dir": "--out",
+}
+"""The flag behind each config override, named in messages instead of "command line"."""
 
 
 def load(config: Path, overrides: dict[str, Any] | None = None) -> ExperimentConfig:
     """Load ``config`` and apply flag overrides (dotted keys; None values skipped)."""
     cfg = load_config(config)
-    return with_overrides(cfg, overrides or {})
+    return with_overrides(cfg, overrides or {}, FLAG_OF)
 
 
 @contextmanager
@@ -80,6 +146,42 @@ def phase_progress() -> Iterator[Callable[[str, int, int], None]]:
         yield update
 
 
+@contextmanager
+def campaign_progress() -> Iterator[Callable[[int, int, dict[str, int], dict[str, int]], None]]:
+    """A trials bar with per-variant successes (on stderr). It appears at the first update, i.e. once the
+    run directory has been checked, so that a refusal stays one line."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(
+        TextColumn("trials"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[succ]}"),
+        console=Console(stderr=True),
+    )
+    tasks: list[Any] = []
+
+    def progress(done: int, total: int, succ: dict[str, int], done_v: dict[str, int]) -> None:
+        if not tasks:
+            bar.start()
+            tasks.append(bar.add_task("trials", total=total, succ=""))
+        text = "  ".join(f"{v}: {succ.get(v, 0)}/{n} ok" for v, n in sorted(done_v.items()))
+        bar.update(tasks[0], completed=done, total=total, succ=text)
+
+    try:
+        yield progress
+    except BaseException:
+        if tasks:  # leave the error (or "interrupted") as the only line: drop the bar
+            bar.live.transient = True
+            bar.remove_task(tasks[0])
+        raise
+    finally:
+        if tasks:
+            bar.stop()
+
+
 @app.command("safety-map")
 def safety_map_cmd(
     config: ConfigOpt = DEFAULT_CONFIG,
@@ -98,13 +200,15 @@ def safety_map_cmd(
     safety_map.png, branch_shapes.png (Fig. 2a), dense_map.npz (the lookup map over r/L, z/L, cached
     under model.cache_dir) and safety_map.json (config, seed, versions).
     """
-    from branchbench.report_safety_map import write_safety_map_outputs
-
     with user_errors():
+        from branchbench.atomic import ensure_dir
+        from branchbench.report_safety_map import write_safety_map_outputs
+
         cfg = load(
             config,
             {"safety_map.samples": samples, "safety_map.seed": seed, "safety_map.out_dir": out},
         )
+        ensure_dir(cfg.safety_map.out_dir)
         with phase_progress() as progress:
             paths = write_safety_map_outputs(cfg, cfg.safety_map.out_dir, progress)
         for p in paths:
@@ -115,7 +219,7 @@ def _plan_point(
     text: str, what: str, choices: list[tuple[float, float, float]] | None
 ) -> tuple[list[float], int | None]:
     """``i`` (1-based into ``choices``) or ``x,y,z`` [m] -> (point, index or None)."""
-    from branchbench.errors import ConfigError
+    import math
 
     parts = [t.strip() for t in text.split(",")]
     try:
@@ -125,11 +229,35 @@ def _plan_point(
                 raise ConfigError(f"--{what}: index {i} out of range 1..{len(choices)} (campaign.starts_m)")
             return list(choices[i - 1]), i
         if len(parts) == 3:
-            return [float(t) for t in parts], None
+            point = [float(t) for t in parts]
+            if not all(math.isfinite(v) for v in point):
+                raise ConfigError(f"--{what}: {text!r} is not a finite point (nan or inf given)")
+            return point, None
     except ValueError:
         pass
     hint = f"an index 1..{len(choices)} or " if choices is not None else ""
     raise ConfigError(f"--{what}: expected {hint}x,y,z in metres, got {text!r}")
+
+
+def _check_plan_outputs(out: Path, fig_path: Path) -> None:
+    """Before planning: both outputs writable files, the figure in a format matplotlib can write."""
+    from matplotlib.figure import Figure
+
+    from branchbench.atomic import check_output_path, ensure_dir
+
+    formats = Figure().canvas.get_supported_filetypes()
+    fmt = fig_path.suffix.lower().lstrip(".")
+    if fmt not in formats:
+        raise ConfigError(
+            f"--plot {fig_path}: unknown figure format {fmt!r} (valid: {', '.join(sorted(formats))})"
+        )
+    if out.resolve() == fig_path.resolve():
+        raise ConfigError(f"--out and --plot name the same file {out}")
+    for p in (out, fig_path):  # both checked before either directory is created
+        check_output_path(p)
+    for p in (out, fig_path):
+        ensure_dir(p.parent)
+        check_output_path(p)
 
 
 @app.command("plan")
@@ -164,12 +292,19 @@ def plan_cmd(
     from branchbench.rig import TrialRig
 
     with user_errors():
+        import numpy as np
+
+        from branchbench.plan_figure import plan_figure
+        from branchbench.plan_file import PlanFile, save_plan
+
         cfg = load(config, {"planner.variant": variant})
         p_start, start_index = _plan_point(start, "start", list(cfg.campaign.starts_m))
         if goal is not None:  # the goal orientation and the camera follow the goal
             cfg = with_overrides(cfg, {"campaign.goal_m": _plan_point(goal, "goal", None)[0]})
         c = cfg.campaign
         seed_used = c.seed if seed is None else seed
+        fig_path = plot if plot is not None else out.with_suffix(".png")
+        _check_plan_outputs(out, fig_path)
         rig = TrialRig(cfg)
         start_task = rig.start_task(start_index, None if start_index else np.array(p_start))
         planner = rig.planner(cfg.planner.variant, start_task)
@@ -191,7 +326,6 @@ def plan_cmd(
             "max_iterations": pc.max_iterations,
             "config_digest": cfg.digest(),
         }
-        out.parent.mkdir(parents=True, exist_ok=True)
         pf = PlanFile(
             frame="base_link",
             variant=result.variant,
@@ -200,8 +334,6 @@ def plan_cmd(
             meta=meta,
         )
         save_plan(out, pf)
-        fig_path = plot if plot is not None else out.with_suffix(".png")
-        fig_path.parent.mkdir(parents=True, exist_ok=True)
         zone_aware = result.variant != "baseline"
         plan_figure(
             result,
@@ -250,10 +382,10 @@ def execute_cmd(
     at the end, on slip or at campaign.time_limit_s. Writes OUT/trial.mcap (ROS 2 messages) and
     OUT/summary.json (outcome, goal offset, peak force per axis and norm, slip, sim and wall time, steps).
     """
-    from branchbench.execute import execute_closed_loop, execute_plan
-    from branchbench.plan_file import load_plan
-
     with user_errors():
+        from branchbench.execute import execute_closed_loop, execute_plan
+        from branchbench.plan_file import load_plan
+
         cfg = load(config)
         pf = load_plan(plan)
         run = execute_closed_loop if replan else execute_plan
@@ -280,6 +412,20 @@ def _int_list(text: str | None, name: str) -> list[int] | None:
         raise ConfigError(f"{name}: expected comma-separated integers, got {text!r}") from None
 
 
+def _check_executor(executor: str, address: str | None, workers: int | None) -> None:
+    if executor not in ("local", "dask"):
+        raise ConfigError(f"--executor: {executor!r} is not one of: local, dask")
+    if address is not None:
+        if executor != "dask":
+            raise ConfigError("--address: only with --executor dask")
+        from branchbench.dask_connect import parse_address
+
+        parse_address(address)
+    most = max(8, 4 * (os.cpu_count() or 1))
+    if workers is not None and workers > most and address is None:
+        raise ConfigError(f"--workers {workers}: more than {most} worker processes on this machine")
+
+
 @app.command("run-trials")
 def run_trials_cmd(
     config: ConfigOpt = DEFAULT_CONFIG,
@@ -304,7 +450,9 @@ def run_trials_cmd(
         str | None,
         typer.Option(help="Dask scheduler address, e.g. tcp://HOST:8786. Default: a LocalCluster."),
     ] = None,
-    seed: Annotated[int | None, typer.Option(help="Campaign seed (overrides campaign.seed).")] = None,
+    seed: Annotated[
+        int | None, typer.Option(min=0, help="Campaign seed, >= 0 (overrides campaign.seed).")
+    ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Campaign directory. Default: config (results/paper).")
     ] = None,
@@ -322,11 +470,10 @@ def run_trials_cmd(
     Resumable: re-running the same command after Ctrl-C or a kill finishes only the missing trials. A
     directory holding a run of another config is refused (use --fresh or another --out).
     """
-    from branchbench.campaign import run_campaign, trial_specs
-
     with user_errors():
-        if executor not in ("local", "dask"):
-            raise ConfigError(f"--executor: {executor!r} is not one of: local, dask")
+        _check_executor(executor, address, workers)
+        from branchbench.campaign import run_campaign, trial_specs
+
         cfg = load(config, {"campaign.seed": seed, "campaign.out_dir": out})
         specs = trial_specs(
             cfg,
@@ -334,24 +481,7 @@ def run_trials_cmd(
             starts=_int_list(starts, "--starts"),
             trials=trials,
         )
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        bar = Progress(
-            TextColumn("trials"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-            TextColumn("{task.fields[succ]}"),
-            console=Console(stderr=True),
-        )
-        with bar:
-            task = bar.add_task("trials", total=len(specs), succ="")
-
-            def progress(done: int, total: int, succ: dict[str, int], done_v: dict[str, int]) -> None:
-                text = "  ".join(f"{v}: {succ.get(v, 0)}/{n} ok" for v, n in sorted(done_v.items()))
-                bar.update(task, completed=done, total=total, succ=text)
-
+        with campaign_progress() as progress:
             summary = run_campaign(
                 cfg,
                 cfg.campaign.out_dir,
@@ -385,18 +515,28 @@ def report_cmd(
     variant: Annotated[
         str, typer.Option("--variant", help="Variant label for bags that name none (e.g. force-aware).")
     ] = "unknown",
+    wrench_topic: Annotated[
+        str | None,
+        typer.Option(
+            "--wrench-topic",
+            help="WrenchStamped topic to read from bags. Default: /force_torque_sensor_broadcaster/wrench, "
+            "else the bag's only WrenchStamped topic; a bag with several others is refused.",
+        ),
+    ] = None,
 ) -> None:
     """Write Table I (table.md/.csv/.tex, beside the paper's values), forces.png, peak_force.png,
     replanned_paths.png, paths.png and summary.md (the paper's claims checked against the run).
 
     Works on a run-trials directory or on a directory of ROS 2 MCAP bags from a real robot (see README).
     """
-    from branchbench.report import build_report
-
     with user_errors():
+        from branchbench.report import build_report
+
         cfg = load(config) if config is not None else None
-        result = build_report(run_dir, out, config=cfg, default_variant=variant)
+        result = build_report(run_dir, out, config=cfg, default_variant=variant, wrench_topic=wrench_topic)
         typer.echo(f"report of {result.n_trials} trials (from {result.source}) in {result.out_dir}")
+        for warning in result.warnings:
+            typer.echo(f"branchbench: warning: {warning}", err=True)
         for note in result.notes:
             typer.echo(f"note: {note}")
         for p in result.paths:

@@ -13,11 +13,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from branchbench.errors import ConfigError
 
@@ -26,23 +35,48 @@ Quat = Annotated[tuple[float, float, float, float], Field(description="unit quat
 
 DEFAULT_CONFIG = Path("configs/paper.toml")
 
+MAX_EXTENDS_DEPTH = 16
+"""Longest ``extends`` chain accepted (a deeper one is surely a mistake, and would exhaust the stack)."""
+
+MAX_EXIT_GRID_POINTS = 5_000_000
+"""Upper bound on the planner's feasible-point grid (workspace box / ``exit_grid_m``), ~120 MB of points."""
+
 VariantName = Literal["baseline", "informed", "force-aware"]
 VARIANTS: tuple[VariantName, ...] = ("baseline", "informed", "force-aware")
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan=False: NaN or inf is an error where it is read, rather than "unset" (JSON null) later.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _strict_numbers(cls, value: Any, info: ValidationInfo) -> Any:
+        """``true`` is not 1: a boolean is accepted only where the field is a boolean. A whole float for an
+        integer field (``1e20``) is passed on as an integer, so that its bound names the problem."""
+        field = cls.model_fields.get(info.field_name or "")
+        if field is None or bool in (field.annotation, *get_args(field.annotation)):
+            return value
+        is_int = int in (field.annotation, *get_args(field.annotation))
+        if is_int and isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            return int(value)
+        items = value if isinstance(value, list | tuple) else [value]
+        flat = [y for x in items for y in (x if isinstance(x, list | tuple) else [x])]
+        if any(isinstance(x, bool) for x in flat):
+            raise ValueError("true/false given where a number is expected")
+        return value
 
 
 class SceneConfig(_Section):
     """The simulated world: robot mount, branch base, physics step."""
 
     branch_base_in_base_m: Vec3 = Field(
-        (0.33, 0.20, -0.30),
-        description="Clamped base of the branch in the robot base frame [m]. The plant stands lower than the "
-        "robot's mount so that all paper starts and the goal are in the model's safe zone.",
+        (1.1, 0.7, -1.0),
+        description="Clamped base of the branch in the robot base frame [m]. Calibrated with the arc length "
+        "(README, calibration): the plant stands on the floor behind the starts, so that every start and the "
+        "goal are in the model's safe zone and the branch swings little about its base between them.",
     )
-    timestep_s: float = Field(0.002, gt=0, le=0.01, description="MuJoCo physics step [s].")
+    timestep_s: float = Field(0.002, ge=1e-5, le=0.01, description="MuJoCo physics step [s].")
     gravity_m_s2: float = Field(9.81, ge=0, description="Gravity magnitude, along -z [m/s^2].")
     joint_kp_nm_rad: tuple[float, float, float, float, float, float] = Field(
         (20000.0, 20000.0, 10000.0, 3000.0, 3000.0, 2000.0),
@@ -72,24 +106,30 @@ class BranchConfig(_Section):
     """The elastic branch (a MuJoCo 1D flexcomp rod)."""
 
     grasp_arc_length_m: float = Field(
-        1.0, gt=0, description="Arc length L from the clamped base to the grasp point [m]."
+        2.0, gt=0, description="Arc length L from the clamped base to the grasp point [m]."
     )
     tip_length_m: float = Field(
         0.10, ge=0, description="Free length of branch beyond the grasp point [m] (carries the flower)."
     )
     radius_m: float = Field(0.006, gt=0, description="Cross-section radius [m].")
     youngs_modulus_pa: float = Field(
-        3.5e9,
+        6.8e9,
         gt=0,
-        description="Young's modulus E [Pa]. Calibrated (README): straight start-goal segments peak at "
-        "19-42 N per axis (32-56 N norm), pulling beyond reach slips.",
+        description="Young's modulus E [Pa]. Calibrated (README, rule (a)): from every start the goal region "
+        "holds a pose loaded at least 5 N under the 40 N bound.",
     )
     poisson_ratio: float = Field(0.3, gt=-1, lt=0.5, description="Poisson ratio (sets the twist stiffness).")
     density_kg_m3: float = Field(700.0, gt=0, description="Wood density [kg/m^3].")
     damping: float = Field(
         0.05, ge=0, description="Rod elastic damping (MuJoCo flex elasticity damping) [s]."
     )
-    segments: int = Field(20, ge=4, le=200, description="Number of rod edges between base and grasp point.")
+    segments: int = Field(
+        60,
+        ge=4,
+        le=200,
+        description="Number of rod edges between base and grasp point (60: the simulated tip force is within "
+        "8 % of the continuum model's at the goal's 94 % extension; 20 edges give 44 %).",
+    )
     rest_shape: Literal["start", "straight"] = Field(
         "start",
         description="Stress-free shape of the rod: 'start' (the geometric model's shape at the trial's "
@@ -152,7 +192,7 @@ class SafetyMapConfig(_Section):
     """The sampled safety map of the paper's Fig. 4."""
 
     samples: int = Field(200, ge=1, le=1_000_000, description="Random end-points in the X-Z box of +-L.")
-    seed: int = Field(0, ge=0, description="Seed of the end-point sampler.")
+    seed: int = Field(0, ge=0, lt=2**63, description="Seed of the end-point sampler.")
     out_dir: Path = Field(Path("results/safety-map"), description="Output directory.")
 
 
@@ -162,31 +202,36 @@ class PlannerConfig(_Section):
     variant: Literal["baseline", "informed", "force-aware"] = Field(
         "force-aware", description="Planner variant."
     )
-    step_m: float = Field(0.05, gt=0, description="Steer step dq [m].")
+    step_m: float = Field(0.05, ge=1e-3, le=1.0, description="Steer step dq [m].")
     neighbour_radius_m: float = Field(0.1, gt=0, description="Choose-parent / rewire radius r [m].")
     goal_radius_m: float = Field(0.05, gt=0, description="Goal region radius R [m].")
-    edge_resolution_m: float = Field(0.01, gt=0, description="Edge validity check spacing [m] (< step).")
-    max_iterations: int = Field(10_000, ge=1, description="RRT* iteration budget.")
+    edge_resolution_m: float = Field(0.01, ge=1e-4, description="Edge validity check spacing [m] (< step).")
+    max_iterations: int = Field(10_000, ge=1, le=1_000_000, description="RRT* iteration budget.")
     refine_iterations: int = Field(
-        0, ge=0, description="Iterations to keep refining after the first solution (0: return it)."
+        0,
+        ge=0,
+        le=1_000_000,
+        description="Iterations to keep refining after the first solution (0: return it).",
     )
     refine_time_s: float = Field(
-        0.0, ge=0, description="Wall time to keep refining after first solution [s]."
+        0.0, ge=0, le=3600, description="Wall time to keep refining after first solution [s]."
     )
     goal_bias: float = Field(0.05, ge=0, le=1, description="Probability of sampling the goal.")
     workspace_min_m: Vec3 = Field((0.2, -0.7, 0.0), description="Sampling box lower corner, base frame [m].")
     workspace_max_m: Vec3 = Field((1.0, 0.5, 0.9), description="Sampling box upper corner, base frame [m].")
     penalty_radius_m: float = Field(0.1, gt=0, description="Penalty radius r' around failed paths [m].")
     penalty_epsilon_m: float = Field(0.01, gt=0, description="Penalty epsilon [m] (c = 1/(d + eps)).")
-    waypoint_spacing_m: float = Field(0.02, gt=0, description="Resampled waypoint spacing of a plan [m].")
+    waypoint_spacing_m: float = Field(0.02, ge=1e-3, description="Resampled waypoint spacing of a plan [m].")
     max_time_s: float | None = Field(
         None,
         gt=0,
+        le=3600,
         description="Wall-time budget of one search [s]; omit for iterations only (deterministic).",
     )
     replan_refine_iterations: int | None = Field(
         None,
         ge=0,
+        le=1_000_000,
         description="refine_iterations for force-aware replans (omit: refine_iterations). The penalty "
         "acts through choose-parent and rewiring, so refining lets it move the new path further away.",
     )
@@ -203,7 +248,7 @@ class PlannerConfig(_Section):
     )
     exit_grid_m: float = Field(
         0.02,
-        gt=0,
+        ge=2e-3,
         description="Spacing of the feasible-point grid that measures how far an infeasible "
         "(caution/risky) start is from the safe zone, for leaving it downhill [m].",
     )
@@ -216,6 +261,14 @@ class PlannerConfig(_Section):
             raise ValueError("goal_margin_m must be smaller than goal_radius_m")
         if self.edge_resolution_m > self.step_m:
             raise ValueError("edge_resolution_m must not exceed step_m")
+        n_grid = 1.0
+        for lo, hi in zip(self.workspace_min_m, self.workspace_max_m, strict=True):
+            n_grid *= (hi - lo) / self.exit_grid_m + 1.0
+        if n_grid > MAX_EXIT_GRID_POINTS:
+            raise ValueError(
+                f"exit_grid_m {self.exit_grid_m} m gives {n_grid:.3g} grid points over the workspace box "
+                f"(at most {MAX_EXIT_GRID_POINTS:,}); use a coarser grid or a smaller box"
+            )
         return self
 
 
@@ -262,7 +315,7 @@ class SensingConfig(_Section):
         0.005, ge=0, description="Gaussian torque noise standard deviation [N m] (FT300 datasheet order)."
     )
     filter_cutoff_hz: float = Field(20.0, gt=0, description="First-order low-pass cutoff [Hz].")
-    rate_hz: float = Field(100.0, gt=0, description="Sensor sample rate [Hz] (FT300: 100 Hz).")
+    rate_hz: float = Field(100.0, gt=0, le=10_000, description="Sensor sample rate [Hz] (FT300: 100 Hz).")
     tare: bool = Field(
         True,
         description="Tare the sensor after the start settle (the real FT300 is biased after grasping). "
@@ -345,13 +398,14 @@ class CampaignConfig(_Section):
         description="Gripper (tool0) orientation at the goal; omit for the orientation nearest the branch's "
         "natural one that points the flower at the camera, per start (README).",
     )
-    trials_per_start: int = Field(10, ge=1, description="Trials per start.")
+    trials_per_start: int = Field(10, ge=1, le=100_000, description="Trials per start.")
     variants: list[VariantName] = Field(
         default_factory=lambda: list(VARIANTS), min_length=1, description="Planner variants to run."
     )
     time_limit_s: float = Field(
         400.0,
         gt=0,
+        le=86_400,
         description="Trial time limit [s]: simulated motion plus planning compute time (the real robot "
         "waited for its planner).",
     )
@@ -359,10 +413,11 @@ class CampaignConfig(_Section):
     max_replans: int | None = Field(
         None,
         ge=0,
+        le=100_000,
         description="Optional cap on replans (not in the paper): a trial that would replan once more ends "
         "with outcome 'replan-limit'. Omit for no cap.",
     )
-    seed: int = Field(2025, ge=0, description="Campaign seed; every trial seed derives from it.")
+    seed: int = Field(2025, ge=0, lt=2**63, description="Campaign seed; every trial seed derives from it.")
     youngs_modulus_jitter: float = Field(
         0.0, ge=0, lt=1, description="Per-trial relative jitter of E (uniform +-fraction)."
     )
@@ -424,13 +479,16 @@ def _sha256(data: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def _format_validation_error(source: str, err: ValidationError) -> str:
+def _format_validation_error(source: str, err: ValidationError, flags: dict[str, str] | None = None) -> str:
+    """One line: ``source: field: problem``; ``flags`` names the command-line flag a field came from."""
     first = err.errors()[0]
     loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
-    msg = first["msg"]
+    msg = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
         msg = "unknown key"
     extra = f" (and {err.error_count() - 1} more)" if err.error_count() > 1 else ""
+    if flags and loc in flags:
+        return f"{flags[loc]} ({loc}): {msg}{extra}"
     return f"{source}: {loc}: {msg}{extra}"
 
 
@@ -460,7 +518,10 @@ def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     """TOML of ``path`` merged over the file its top-level ``extends`` names (relative to it)."""
     if not path.is_file():
         where = f" (extended by {chain[-1]})" if chain else ""
-        raise ConfigError(f"{path}: config file not found{where}")
+        what = "not a regular file" if path.exists() else "config file not found"
+        raise ConfigError(f"{path}: {what}{where}")
+    if len(chain) >= MAX_EXTENDS_DEPTH:
+        raise ConfigError(f"{chain[0]}: extends: chain deeper than {MAX_EXTENDS_DEPTH} files (at {path})")
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
@@ -485,20 +546,26 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def with_overrides(cfg: ExperimentConfig, overrides: dict[str, Any]) -> ExperimentConfig:
+def with_overrides(
+    cfg: ExperimentConfig, overrides: dict[str, Any], flags: dict[str, str] | None = None
+) -> ExperimentConfig:
     """Return ``cfg`` with dotted-key overrides applied (``{"planner.variant": "baseline"}``), re-validated.
 
-    ``None`` values are skipped, so optional command-line flags can be passed straight through.
+    ``None`` values are skipped, so optional command-line flags can be passed straight through. ``flags``
+    maps a dotted key to the flag that set it (``{"planner.variant": "--variant"}``), for the message.
     """
     data = cfg.to_dict()
     for key, value in overrides.items():
         if value is None:
             continue
-        node = data
+        node: Any = data
         *parents, leaf = key.split(".")
         for p in parents:
-            node = node[p]
-        if leaf not in node:
+            node = node.get(p) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or leaf not in node:
             raise ConfigError(f"override: {key}: unknown key")
         node[leaf] = str(value) if isinstance(value, Path) else value
-    return config_from_dict(data, source="command line")
+    try:
+        return ExperimentConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_validation_error("command line", err, flags)) from None

@@ -21,6 +21,29 @@ class InputFileError(BranchbenchError):
     exit_code = 2
 
 
+class AmbiguousInputError(InputFileError):
+    """An input admits several readings and a flag must choose one (e.g. two wrench topics in a bag)."""
+
+
+class OutputPathError(BranchbenchError):
+    """An output path cannot be written safely: a directory, device, FIFO, socket or symbolic link sits
+    where a file would be written, a parent is a file, or the directory is not writable."""
+
+    exit_code = 2
+
+
+class RunLockedError(BranchbenchError):
+    """Another process holds the run directory's lock (one writer per run directory)."""
+
+    exit_code = 2
+
+
+class SchedulerError(BranchbenchError):
+    """The Dask scheduler named by ``--address`` is malformed, unreachable, silent or not a Dask scheduler."""
+
+    exit_code = 2
+
+
 class SolverError(BranchbenchError):
     """A numerical solver failed unrecoverably; the message carries what is needed to inspect it."""
 
@@ -35,5 +58,12 @@ class NoPlanError(BranchbenchError):
 
 class SimulationError(BranchbenchError):
     """MuJoCo reported a warning or produced non-finite state during a trial."""
+
+    exit_code = 5
+
+
+class DiskFullError(BranchbenchError):
+    """An output could not be written because the disk (or the user's quota) is full. Files finished
+    before stay as they were: every output is replaced atomically."""
 
     exit_code = 5

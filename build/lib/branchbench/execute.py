@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from branchbench.atomic import write_text
+from branchbench.atomic import atomic_path, check_output_path, ensure_dir, write_text
 from branchbench.config import ExperimentConfig
-from branchbench.errors import ConfigError, InputFileError, SimulationError
+from branchbench.errors import ConfigError, SimulationError
 from branchbench.plan_file import PlanFile
 
 VIDEO_FPS = 25.0  # frames per simulated second stored for --video
@@ -39,16 +39,31 @@ def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
 
 
 def _start_and_seed(
-    cfg: ExperimentConfig, plan: PlanFile, out_dir: Path, start_index: int | None, seed: int | None
+    cfg: ExperimentConfig,
+    plan: PlanFile,
+    out_dir: Path,
+    start_index: int | None,
+    seed: int | None,
+    video_path: Path | None = None,
 ) -> tuple[np.ndarray, int]:
-    """Validate ``--start``, create ``out_dir``; the start point (3,) [m] and the seed to use."""
+    """Validate ``--start``, ``--seed`` and every output path (``--video``'s format too) before anything is
+    simulated, create ``out_dir``; the start point (3,) [m] and the seed to use."""
     starts = cfg.campaign.starts_m
     if start_index is not None and not 1 <= start_index <= len(starts):
         raise ConfigError(f"--start {start_index}: valid starts are 1..{len(starts)} (campaign.starts_m)")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputFileError(f"{out_dir}: cannot create output directory: {err}") from None
+    if seed is not None and seed < 0:
+        raise ConfigError(f"--seed {seed}: must be >= 0")
+    if video_path is not None:
+        from branchbench.video import check_video_format
+
+        check_video_format(video_path)
+    ensure_dir(out_dir)
+    for name in ("trial.mcap", "summary.json"):
+        check_output_path(out_dir / name)
+    if video_path is not None:  # after creating out_dir: the video may go inside it
+        from branchbench.video import check_video_path
+
+        check_video_path(video_path)
     start = np.array(starts[start_index - 1]) if start_index else np.array(plan.p_grasp_in_base[0])
     return start, cfg.campaign.seed if seed is None else seed
 
@@ -76,13 +91,13 @@ def execute_plan(
 
     Raises:
         ConfigError: ``start_index`` out of range.
-        InputFileError: ``out_dir`` cannot be created.
+        OutputPathError: ``out_dir`` cannot be created, or an output path is not a regular file.
         SolverError, SimulationError: the start cannot be reached or MuJoCo fails at the start.
     """
     from branchbench import log as mlog
     from branchbench.rig import TrialRig
 
-    start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed)
+    start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed, video_path)
     goal = np.array(cfg.campaign.goal_m)
     radius = cfg.planner.goal_radius_m
     wall0 = time.perf_counter()
@@ -91,8 +106,9 @@ def execute_plan(
     st = sim.reset_to_start(start, plan.quat_xyzw[0], rng=np.random.default_rng(seed))
     mcap_path = out_dir / "trial.mcap"
     fps = VIDEO_FPS if video_path else None
-    with mlog.TrialLog(mcap_path) as log:
+    with atomic_path(mcap_path) as tmp, mlog.TrialLog(tmp) as log:
         log.write_metadata("config", {"digest": cfg.digest(), "seed": str(seed)})
+        sim.start_log(log)
         log.write_event(st.t_s, mlog.EVENT_SETTLED)
         log.write_path(mlog.PLAN_TOPIC, st.t_s, plan.p_grasp_in_base, plan.quat_xyzw, "base_link")
         log.write_event(st.t_s, mlog.event_plan(0))
@@ -185,7 +201,7 @@ def execute_closed_loop(
     from branchbench.rig import TrialRig
     from branchbench.trial import TrialSpec, run_trial_detailed
 
-    start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed)
+    start, seed = _start_and_seed(cfg, plan, out_dir, start_index, seed, video_path)
     wall0 = time.perf_counter()
     rig = TrialRig(cfg)
     start_task = rig.start_task(start_index, None if start_index else start)
@@ -193,7 +209,7 @@ def execute_closed_loop(
     sim = rig.simulation(start_task)
     spec = TrialSpec("force-aware", start_index or 0, 1, seed)
     mcap_path = out_dir / "trial.mcap"
-    with mlog.TrialLog(mcap_path) as log:
+    with atomic_path(mcap_path) as tmp, mlog.TrialLog(tmp) as log:
         log.write_metadata("config", {"digest": cfg.digest(), "seed": str(seed)})
         result, follows = run_trial_detailed(
             cfg,

@@ -22,6 +22,7 @@ ARM_JOINTS: tuple[str, ...] = (
     "wrist_3_joint",
 )
 TOOL_FRAME = "tool0"
+BASE_FRAME = "base_link"
 
 
 def quat_xyzw_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
@@ -50,6 +51,71 @@ def rotation_error(R_current: np.ndarray, R_target: np.ndarray) -> np.ndarray:
     import pinocchio as pin
 
     return R_current @ pin.log3(R_current.T @ R_target)
+
+
+def quat_multiply_xyzw(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions x, y, z, w, broadcast over leading axes (b applied first)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
+@dataclass(frozen=True)
+class LinkFrames:
+    """Every link frame of the URDF as a parent link -> child link transform (one per URDF joint): what
+    robot_state_publisher puts on /tf (moving joints) and /tf_static (fixed joints).
+
+    Attributes:
+        parents: Parent link of each transform, (k,).
+        children: Child link of each transform, (k,).
+        moving: (k,) True for a transform that follows a joint angle, False for a fixed joint.
+        p_child_in_parent_m: (n, k, 3) child origin in the parent frame [m].
+        quat_parent_child_xyzw: (n, k, 4) child orientation in the parent frame, x, y, z, w.
+    """
+
+    parents: tuple[str, ...]
+    children: tuple[str, ...]
+    moving: np.ndarray
+    p_child_in_parent_m: np.ndarray
+    quat_parent_child_xyzw: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("moving", "p_child_in_parent_m", "quat_parent_child_xyzw"):
+            getattr(self, name).setflags(write=False)
+
+
+@dataclass(frozen=True)
+class _LinkTree:
+    """The URDF's joints as parent -> child link transforms, linear in the sine and cosine of the angles.
+
+    For a joint at angle theta (0 for a fixed joint), with h = theta / 2:
+    quat = sin(h) A + cos(h) B and p = P0 + cos(theta) Pc + sin(theta) Ps (see :meth:`Kinematics._link_tree`).
+    """
+
+    parents: tuple[str, ...]
+    children: tuple[str, ...]
+    q_index: np.ndarray  # (k,) index into q, -1 for a fixed joint
+    A: np.ndarray  # (k, 4)
+    B: np.ndarray  # (k, 4)
+    P0: np.ndarray  # (k, 3) [m]
+    Pc: np.ndarray  # (k, 3) [m]
+    Ps: np.ndarray  # (k, 3) [m]
+
+
+_REVOLUTE_AXES = {
+    "JointModelRX": (1.0, 0.0, 0.0),
+    "JointModelRY": (0.0, 1.0, 0.0),
+    "JointModelRZ": (0, 0, 1.0),
+}
 
 
 @dataclass(frozen=True)
@@ -83,6 +149,7 @@ class Kinematics:
         self.max_speed_rad_s = np.array(self.model.velocityLimit)  # (6,)
         self.effort_limit_nm = np.array(self.model.effortLimit)  # (6,)
         self._reference = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self._tree = self._link_tree()
 
     def fk(self, q_rad: np.ndarray) -> ToolPose:
         """Pose of tool0 for joint vector ``q_rad`` (6,) [rad]."""
@@ -203,3 +270,74 @@ class Kinematics:
             R_s = quat_xyzw_to_matrix(slerp(q0_xyzw, qt_xyzw, float(s)))
             q, err = self._newton(p_s, R_s, q, tolerance, max_iterations, damping)
         return q, err
+
+    def _link_tree(self) -> _LinkTree:
+        """The URDF's joints as parent -> child link transforms, taken from pinocchio's model once.
+
+        A revolute joint's child link frame is the joint frame rotated about the joint axis a, so
+        T_parent_child(theta) = F * Rot(a, theta) * P, with P the child link's placement in the joint frame
+        (the identity for URDF links) and F = T_parent_child(0) * P^-1 from the neutral configuration. With
+        quaternions, Rot(a, theta) = sin(h) (a, 0) + cos(h) (0, 1), h = theta / 2, so the product is linear:
+        q = sin(h) qF (a, 0) qP + cos(h) qF qP. The origin, F (Rot(a, theta) pP), is linear in cos(theta) and
+        sin(theta) by Rodrigues' formula: pF + RF (a a.pP + cos(theta) (pP - a a.pP) + sin(theta) a x pP).
+        """
+        pin, model = self._pin, self.model
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, pin.neutral(model))
+        frames = model.frames
+        rows: list[tuple[str, str, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        for c, frame in enumerate(frames):
+            if frame.type != pin.FrameType.BODY:
+                continue
+            jf = frame.parentFrame  # the joint frame that carries this link
+            p = frames[jf].parentFrame
+            if jf == 0 or frames[p].type != pin.FrameType.BODY:
+                continue  # the root link ("world"): no parent
+            T0 = data.oMf[p].inverse() * data.oMf[c]
+            if frames[jf].type == pin.FrameType.JOINT:
+                joint = model.joints[frames[jf].parentJoint]
+                axis_t = _REVOLUTE_AXES.get(joint.shortname())
+                if axis_t is None:
+                    raise SolverError(f"joint {frames[jf].name}: unsupported type {joint.shortname()}")
+                P, q_index, axis = frame.placement, int(joint.idx_q), np.array(axis_t)
+            else:
+                P, q_index, axis = pin.SE3.Identity(), -1, np.zeros(3)
+            F = T0 * P.inverse()
+            qF = pin.Quaternion(F.rotation).coeffs()  # x, y, z, w
+            qP = pin.Quaternion(P.rotation).coeffs()
+            A = quat_multiply_xyzw(quat_multiply_xyzw(qF, np.append(axis, 0.0)), qP)
+            B = quat_multiply_xyzw(qF, qP)
+            pP = P.translation
+            along = axis * (axis @ pP)
+            P0 = F.translation + F.rotation @ (along if q_index >= 0 else pP)
+            Pc = F.rotation @ (pP - along) if q_index >= 0 else np.zeros(3)
+            Ps = F.rotation @ np.cross(axis, pP)
+            rows.append((frames[p].name, frame.name, q_index, A, B, P0, Pc, Ps))
+        parents, children, q_idx, A, B, P0, Pc, Ps = zip(*rows, strict=True)
+        return _LinkTree(parents, children, np.array(q_idx), *(np.array(x) for x in (A, B, P0, Pc, Ps)))
+
+    def link_frames(self, q_rad: np.ndarray) -> LinkFrames:
+        """Every link frame of the URDF for a batch of joint vectors, vectorised (no per-sample FK).
+
+        Args:
+            q_rad: Joint vectors, (n, 6) or (6,) [rad], in :data:`ARM_JOINTS` order.
+
+        Returns:
+            The k = (number of URDF joints) parent -> child transforms, each for the n joint vectors; for a
+            fixed joint all n rows are equal.
+        """
+        q = np.atleast_2d(np.asarray(q_rad, dtype=float))
+        if q.ndim != 2 or q.shape[1] != self.model.nq:
+            raise ValueError(f"q_rad must have shape (n, {self.model.nq}), got {np.shape(q_rad)}")
+        tree = self._tree
+        moving = tree.q_index >= 0
+        theta = np.where(moving, q[:, np.maximum(tree.q_index, 0)], 0.0)[:, :, None]  # (n, k, 1) [rad]
+        quat = np.sin(0.5 * theta) * tree.A + np.cos(0.5 * theta) * tree.B  # (n, k, 4)
+        p = tree.P0 + np.cos(theta) * tree.Pc + np.sin(theta) * tree.Ps  # (n, k, 3) [m]
+        return LinkFrames(
+            parents=tree.parents,
+            children=tree.children,
+            moving=moving,
+            p_child_in_parent_m=p,
+            quat_parent_child_xyzw=quat,
+        )

@@ -13,6 +13,18 @@ Topics (:data:`TOPIC_TYPES`):
 - ``/plan``: ``nav_msgs/msg/Path``, each planned and replanned path
 - ``/events``: ``std_msgs/msg/String``, events (below)
 
+Viewer topics (:data:`VIEWER_TOPIC_TYPES`, filled by :mod:`branchbench.ros_scene`: what a 3D viewer such as
+Foxglove shows; :func:`read_log` skips them):
+
+- ``/tf``: ``tf2_msgs/msg/TFMessage``, the UR5's moving link frames
+- ``/tf_static``: ``tf2_msgs/msg/TFMessage``, fixed frames (tool0 -> grasp, base_link -> branch_base, ...)
+- ``/robot_description``: ``std_msgs/msg/String``, the URDF
+- ``/branch/markers``: ``visualization_msgs/msg/MarkerArray``, rod, flower, camera, goal region
+
+Every channel carries the ``offered_qos_profiles`` metadata of the MCAP ros2 profile; ``/tf_static`` and
+``/robot_description`` are written once, at the start, and offered transient-local (latched), so ``ros2 bag
+play`` republishes them as robot_state_publisher would.
+
 Event texts on ``/events`` (build them with the helpers, parse with :func:`parse_event`):
 ``"settled"`` (start settle done, sensor tared), ``"plan <k>"`` (plan k published on /plan, 0 = first plan),
 ``"threshold"`` or ``"force_limit"`` (force test tripped), ``"replan <k>"`` (k-th replan, 1-based),
@@ -21,21 +33,24 @@ Event texts on ``/events`` (build them with the helpers, parse with :func:`parse
 ``timeout``, ``missed``, ``stuck``, ``no-plan``, ``replan-limit``, ``error``). Unknown texts are kept and
 parse as kind "other".
 
-Writing is vectorized: the fixed-layout messages (wrench, poses, joint states) are encoded in numpy from a
-template (tests check the bytes against mcap-ros2-support's own CDR encoder). Chunks are small
-(:data:`DEFAULT_CHUNK_BYTES`) and each finished chunk goes straight to the operating system (no user-space
-buffer), so a file from a killed process is readable up to its last complete chunk. The reader
+Writing is vectorized: the fixed-layout messages (wrench, poses, joint states, TF messages with a fixed set
+of frames, marker arrays with fixed markers and vertex counts) are encoded in numpy from a template (tests
+check the bytes against mcap-ros2-support's own CDR encoder and decode every topic with rosbags). Chunks are
+small (:data:`DEFAULT_CHUNK_BYTES`) and each finished chunk goes straight to the operating system (no
+user-space buffer), so a file from a killed process is readable up to its last complete chunk. The reader
 (:func:`read_log`) parses the records itself, stops cleanly at a truncation, decodes the standard types in
 numpy and falls back to mcap-ros2-support's decoder for anything else it can decode.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import io
 import re
 import struct
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -44,7 +59,7 @@ from typing import IO, Any, Self, cast
 import numpy as np
 import pandas as pd
 
-from branchbench.errors import InputFileError
+from branchbench.errors import AmbiguousInputError, InputFileError
 
 WRENCH_TOPIC = "/force_torque_sensor_broadcaster/wrench"
 TOOL_POSE_TOPIC = "/tool_pose"
@@ -58,6 +73,13 @@ POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 PATH_TYPE = "nav_msgs/msg/Path"
 STRING_TYPE = "std_msgs/msg/String"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+MARKER_ARRAY_TYPE = "visualization_msgs/msg/MarkerArray"
+
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+ROBOT_DESCRIPTION_TOPIC = "/robot_description"
+MARKERS_TOPIC = "/branch/markers"
 
 TOPIC_TYPES: dict[str, str] = {
     WRENCH_TOPIC: WRENCH_TYPE,
@@ -67,19 +89,41 @@ TOPIC_TYPES: dict[str, str] = {
     PLAN_TOPIC: PATH_TYPE,
     EVENTS_TOPIC: STRING_TYPE,
 }
-"""The topics a trial log holds and their ROS 2 types."""
+"""The recorded topics of a trial log (what :func:`read_log` decodes) and their ROS 2 types."""
+
+VIEWER_TOPIC_TYPES: dict[str, str] = {
+    TF_TOPIC: TF_TYPE,
+    TF_STATIC_TOPIC: TF_TYPE,
+    ROBOT_DESCRIPTION_TOPIC: STRING_TYPE,
+    MARKERS_TOPIC: MARKER_ARRAY_TYPE,
+}
+"""The topics that show a trial in a 3D viewer (written through :mod:`branchbench.ros_scene`).
+:func:`read_log` does not decode them, and never takes one of them for a recorded topic found by type."""
+
+LATCHED_TOPICS = frozenset({TF_STATIC_TOPIC, ROBOT_DESCRIPTION_TOPIC})
+"""Topics written once and offered transient-local (latched), as robot_state_publisher does."""
 
 DEFAULT_CHUNK_BYTES = 32 * 1024
 """Uncompressed chunk size [bytes]: ~0.5 s of a 100 Hz trial (wrench, two poses, joint states), so a killed
 process loses at most that much; small enough chunks still compress about 3x with zstd."""
 
 # ---------------------------------------------------------------------------------------------------------
-# ROS 2 message definitions, in rosbag2's concatenated format (main type, then each dependency once).
+# ROS 2 message definitions, in rosbag2's concatenated format (main type, then each dependency once, in
+# depth-first order of first use). Field lists are those of ROS 2 Humble; Jazzy's are the same on the wire.
 
 _SEP = "=" * 80
+_MARKER_CONSTANTS = (
+    "int32 ARROW=0\nint32 CUBE=1\nint32 SPHERE=2\nint32 CYLINDER=3\nint32 LINE_STRIP=4\n"
+    "int32 LINE_LIST=5\nint32 CUBE_LIST=6\nint32 SPHERE_LIST=7\nint32 POINTS=8\nint32 TEXT_VIEW_FACING=9\n"
+    "int32 MESH_RESOURCE=10\nint32 TRIANGLE_LIST=11\n\nint32 ADD=0\nint32 MODIFY=0\nint32 DELETE=2\n"
+    "int32 DELETEALL=3\n\n"
+)
 _DEFS = {
     "builtin_interfaces/Time": "int32 sec\nuint32 nanosec\n",
+    "builtin_interfaces/Duration": "int32 sec\nuint32 nanosec\n",
     "std_msgs/Header": "builtin_interfaces/Time stamp\nstring frame_id\n",
+    "std_msgs/String": "string data\n",
+    "std_msgs/ColorRGBA": "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n",
     "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
     "geometry_msgs/Wrench": "Vector3 force\nVector3 torque\n",
     "geometry_msgs/Point": "float64 x\nfloat64 y\nfloat64 z\n",
@@ -87,36 +131,26 @@ _DEFS = {
     "geometry_msgs/Pose": "Point position\nQuaternion orientation\n",
     "geometry_msgs/PoseStamped": "std_msgs/Header header\nPose pose\n",
     "geometry_msgs/WrenchStamped": "std_msgs/Header header\nWrench wrench\n",
+    "geometry_msgs/Transform": "Vector3 translation\nQuaternion rotation\n",
+    "geometry_msgs/TransformStamped": "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+    "tf2_msgs/TFMessage": "geometry_msgs/TransformStamped[] transforms\n",
     "sensor_msgs/JointState": "std_msgs/Header header\n\nstring[] name\nfloat64[] position\n"
     "float64[] velocity\nfloat64[] effort\n",
+    "sensor_msgs/CompressedImage": "std_msgs/Header header\nstring format\nuint8[] data\n",
     "nav_msgs/Path": "std_msgs/Header header\n\ngeometry_msgs/PoseStamped[] poses\n",
-    "std_msgs/String": "string data\n",
+    "visualization_msgs/UVCoordinate": "float32 u\nfloat32 v\n",
+    "visualization_msgs/MeshFile": "string filename\nuint8[] data\n",
+    "visualization_msgs/Marker": _MARKER_CONSTANTS
+    + "std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\ngeometry_msgs/Pose pose\n"
+    "geometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\nbuiltin_interfaces/Duration lifetime\n"
+    "bool frame_locked\ngeometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring texture_resource\n"
+    "sensor_msgs/CompressedImage texture\nUVCoordinate[] uv_coordinates\nstring text\nstring mesh_resource\n"
+    "MeshFile mesh_file\nbool mesh_use_embedded_materials\n",
+    "visualization_msgs/MarkerArray": "Marker[] markers\n",
 }
-_DEPS = {
-    "geometry_msgs/WrenchStamped": [
-        "std_msgs/Header",
-        "builtin_interfaces/Time",
-        "geometry_msgs/Wrench",
-        "geometry_msgs/Vector3",
-    ],
-    "geometry_msgs/PoseStamped": [
-        "std_msgs/Header",
-        "builtin_interfaces/Time",
-        "geometry_msgs/Pose",
-        "geometry_msgs/Point",
-        "geometry_msgs/Quaternion",
-    ],
-    "sensor_msgs/JointState": ["std_msgs/Header", "builtin_interfaces/Time"],
-    "nav_msgs/Path": [
-        "std_msgs/Header",
-        "builtin_interfaces/Time",
-        "geometry_msgs/PoseStamped",
-        "geometry_msgs/Pose",
-        "geometry_msgs/Point",
-        "geometry_msgs/Quaternion",
-    ],
-    "std_msgs/String": [],
-}
+_PRIMITIVES = frozenset(
+    "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 string wstring".split()
+)
 
 
 def _short(type_name: str) -> str:
@@ -124,15 +158,63 @@ def _short(type_name: str) -> str:
     return type_name.replace("/msg/", "/")
 
 
+def _field_types(short: str) -> list[str]:
+    """Non-primitive field types of a definition as full short names (``Vector3`` in geometry_msgs ->
+    ``geometry_msgs/Vector3``)."""
+    package = short.split("/")[0]
+    out = []
+    for line in _DEFS[short].splitlines():
+        words = line.split()
+        if len(words) < 2 or "=" in line:  # blank line or constant
+            continue
+        base = re.sub(r"(\[\d*\]|\[<=\d+\]|<=\d+)$", "", words[0])
+        if base not in _PRIMITIVES:
+            out.append(base if "/" in base else f"{package}/{base}")
+    return out
+
+
+def _dependencies(short: str) -> list[str]:
+    """Every type ``short`` uses, each once, depth-first in order of first use (rosbag2's order)."""
+    seen: list[str] = []
+
+    def visit(t: str) -> None:
+        for dep in _field_types(t):
+            if dep not in seen:
+                seen.append(dep)
+                visit(dep)
+
+    visit(short)
+    return seen
+
+
 def msgdef(type_name: str) -> str:
     """Full ROS 2 message definition of ``type_name`` with its dependencies (rosbag2's MCAP format)."""
     short = _short(type_name)
-    parts = [_DEFS[short]] + [f"{_SEP}\nMSG: {dep}\n{_DEFS[dep]}" for dep in _DEPS[short]]
+    parts = [_DEFS[short]] + [f"{_SEP}\nMSG: {dep}\n{_DEFS[dep]}" for dep in _dependencies(short)]
     return "".join(parts)
 
 
-MSGDEFS: dict[str, str] = {t: msgdef(t) for t in sorted(set(TOPIC_TYPES.values()))}
+MSGDEFS: dict[str, str] = {
+    t: msgdef(t) for t in sorted(set(TOPIC_TYPES.values()) | set(VIEWER_TOPIC_TYPES.values()))
+}
 """Message definitions registered as MCAP schemas, by full ROS 2 type name."""
+
+
+def offered_qos_profiles(latched: bool) -> str:
+    """A channel's ``offered_qos_profiles`` (the MCAP ros2 profile's required channel metadata).
+
+    In the YAML form rosbag2 writes through Humble (numeric enums), which later distributions also read:
+    reliable, and transient-local for latched topics (``ros2 bag play`` then republishes them latched),
+    volatile otherwise. History is unknown (3) with depth 0, as rosbag2 records an offer.
+    """
+    durability = 1 if latched else 2  # rmw: 1 transient local, 2 volatile
+    never = "\n    sec: 0\n    nsec: 0"  # zero durations: the rmw default (no deadline, lifespan or lease)
+    return (
+        f"- history: 3\n  depth: 0\n  reliability: 1\n  durability: {durability}\n"
+        f"  deadline:{never}\n  lifespan:{never}\n  liveliness: 1\n"
+        f"  liveliness_lease_duration:{never}\n  avoid_ros_namespace_conventions: false\n"
+    )
+
 
 # ---------------------------------------------------------------------------------------------------------
 # Events.
@@ -251,10 +333,25 @@ class _CdrOut:
         self.buf += struct.pack(f"<{len(values)}d", *values)
         return off
 
-    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
-        self.i32(sec)
+    def f32s(self, values: Sequence[float]) -> None:
+        if len(values):
+            self._align(4)
+        self.buf += struct.pack(f"<{len(values)}f", *values)
+
+    def boolean(self, v: bool) -> None:
+        self.buf += b"\x01" if v else b"\x00"
+
+    def octets(self, data: bytes) -> None:
+        """A ``uint8[]`` sequence: its length, then the bytes."""
+        self.u32(len(data))
+        self.buf += data
+
+    def header(self, sec: int, nanosec: int, frame_id: str) -> int:
+        """Write a std_msgs/Header; returns the offset of its stamp (sec, then nanosec 4 bytes later)."""
+        off = self.i32(sec)
         self.u32(nanosec)
         self.string(frame_id)
+        return off
 
 
 class _CdrIn:
@@ -313,12 +410,17 @@ def _stamps(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class _Template:
-    """Fixed byte layout of one message type for given strings; doubles at ``f64_offset``."""
+    """Fixed byte layout of one message type for given strings and counts.
+
+    The stamps (sec, nanosec) go at each of ``stamp_offsets``, the double arrays at ``f64_runs``; every other
+    byte is fixed (frames, names, counts, constant fields).
+    """
 
     data: bytes
     f64_offset: int
     n_f64: int
     f64_runs: tuple[tuple[int, int], ...]  # (offset, count) of each double array, in order
+    stamp_offsets: tuple[int, ...] = (4,)
 
 
 def _stamped_template(frame_id: str, n_f64: int) -> _Template:
@@ -326,6 +428,85 @@ def _stamped_template(frame_id: str, n_f64: int) -> _Template:
     out.header(0, 0, frame_id)
     off = out.f64s([0.0] * n_f64)
     return _Template(bytes(out.buf), off, n_f64, ((off, n_f64),))
+
+
+def _template_of(out: _CdrOut, runs: Sequence[tuple[int, int]], stamps: Sequence[int]) -> _Template:
+    return _Template(bytes(out.buf), runs[0][0], sum(c for _, c in runs), tuple(runs), tuple(stamps))
+
+
+def _tf_template(parents: Sequence[str], children: Sequence[str]) -> _Template:
+    """tf2_msgs/TFMessage with one TransformStamped per (parent, child); 7 doubles each (p, then q xyzw)."""
+    out = _CdrOut()
+    out.u32(len(parents))
+    runs, stamps = [], []
+    for parent, child in zip(parents, children, strict=True):
+        stamps.append(out.header(0, 0, parent))
+        out.string(child)
+        runs.append((out.f64s([0.0] * 7), 7))
+    return _template_of(out, runs, stamps)
+
+
+MARKER_ARROW, MARKER_CUBE, MARKER_SPHERE, MARKER_LINE_STRIP = 0, 1, 2, 4
+"""visualization_msgs/Marker types used here."""
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """The fixed part of one marker in a MarkerArray; the pose and the points vary per message.
+
+    Attributes:
+        ns: Namespace (Foxglove lists markers by namespace).
+        id: Id within the namespace.
+        type: Marker type (:data:`MARKER_SPHERE`, :data:`MARKER_LINE_STRIP`, ...).
+        scale: Marker scale (3,) [m]: diameters for a sphere, edge lengths for a cube, (width, -, -) for a
+            line strip, (length, shaft diameter, head diameter) for an arrow along its pose's x axis.
+        color_rgba: Colour, each in [0, 1].
+        frame_id: Frame of the pose and the points.
+        n_points: Number of points (a line strip's vertices); 0 for shapes.
+    """
+
+    ns: str
+    id: int
+    type: int
+    scale: tuple[float, float, float]
+    color_rgba: tuple[float, float, float, float]
+    frame_id: str = "base_link"
+    n_points: int = 0
+
+
+def _marker_array_template(specs: Sequence[MarkerSpec]) -> _Template:
+    """visualization_msgs/MarkerArray of ``specs``: per marker a pose run (7 doubles) and, with points, a
+    run of 3 n_points doubles; the unused texture, mesh and text fields are empty."""
+    out = _CdrOut()
+    out.u32(len(specs))
+    runs, stamps = [], []
+    for m in specs:
+        stamps.append(out.header(0, 0, m.frame_id))
+        out.string(m.ns)
+        out.i32(m.id)
+        out.i32(m.type)
+        out.i32(0)  # action ADD: each message replaces the marker of the same ns and id
+        runs.append((out.f64s([0.0] * 7), 7))  # pose: position, orientation x y z w
+        out.f64s([float(v) for v in m.scale])
+        out.f32s([float(v) for v in m.color_rgba])
+        out.i32(0)  # lifetime 0: until replaced
+        out.u32(0)
+        out.boolean(False)  # frame_locked
+        out.u32(m.n_points)
+        if m.n_points:
+            runs.append((out.f64s([0.0] * (3 * m.n_points)), 3 * m.n_points))
+        out.u32(0)  # colors: none, the marker's colour applies
+        out.string("")  # texture_resource
+        out.header(0, 0, "")  # texture: an empty sensor_msgs/CompressedImage
+        out.string("")
+        out.octets(b"")
+        out.u32(0)  # uv_coordinates
+        out.string("")  # text
+        out.string("")  # mesh_resource
+        out.string("")  # mesh_file: filename, data
+        out.octets(b"")
+        out.boolean(False)  # mesh_use_embedded_materials
+    return _template_of(out, runs, stamps)
 
 
 def _joint_template(frame_id: str, names: Sequence[str], counts: tuple[int, int, int]) -> _Template:
@@ -345,8 +526,11 @@ def _fill(template: _Template, sec: np.ndarray, nsec: np.ndarray, blocks: Sequen
     """(n, L) uint8 array of messages: template rows with stamps and double runs filled in."""
     n = sec.shape[0]
     rows = np.frombuffer(template.data, dtype=np.uint8)[None, :].repeat(n, axis=0)
-    rows[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
-    rows[:, 8:12] = nsec.astype("<u4").view(np.uint8).reshape(n, 4)
+    sec_bytes = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+    nsec_bytes = nsec.astype("<u4").view(np.uint8).reshape(n, 4)
+    for off in template.stamp_offsets:
+        rows[:, off : off + 4] = sec_bytes
+        rows[:, off + 4 : off + 8] = nsec_bytes
     for (off, count), block in zip(template.f64_runs, blocks, strict=True):
         if count:
             rows[:, off : off + 8 * count] = np.ascontiguousarray(block, dtype="<f8").view(np.uint8)
@@ -456,7 +640,10 @@ class TrialLog:
             self._schemas[type_name] = self._mcap.register_schema(
                 type_name, self._schema_encoding, msgdef(type_name).encode()
             )
-        cid = self._mcap.register_channel(topic, self._message_encoding, self._schemas[type_name])
+        qos = offered_qos_profiles(latched=topic in LATCHED_TOPICS)
+        cid = self._mcap.register_channel(
+            topic, self._message_encoding, self._schemas[type_name], metadata={"offered_qos_profiles": qos}
+        )
         self._channels[topic] = (cid, type_name)
         self._sequence[cid] = 0
         return cid
@@ -586,6 +773,109 @@ class TrialLog:
         log_ns, _, _ = _stamps(np.array([t_s]))
         self._add(self._channel(EVENTS_TOPIC, STRING_TYPE), log_ns, [_encode_string(text)])
 
+    def write_transforms(
+        self,
+        t_s: np.ndarray,
+        parent_frames: Sequence[str],
+        child_frames: Sequence[str],
+        translation_m: np.ndarray,
+        quat_xyzw: np.ndarray,
+        *,
+        static: bool = False,
+    ) -> None:
+        """Write n tf2_msgs/TFMessage, each with the same k transforms, on /tf (or /tf_static).
+
+        Args:
+            t_s: Stamps, (n,) [s].
+            parent_frames: Parent frame of each transform, (k,).
+            child_frames: Child frame of each transform, (k,).
+            translation_m: Child origin in the parent frame, (n, k, 3) [m].
+            quat_xyzw: Child orientation in the parent frame, (n, k, 4), x, y, z, w.
+            static: Write on :data:`TF_STATIC_TOPIC` (latched: write it once, at the start) instead of
+                :data:`TF_TOPIC`.
+        """
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        parents, children = tuple(map(str, parent_frames)), tuple(map(str, child_frames))
+        n, k = t.shape[0], len(parents)
+        if len(children) != k or k == 0:
+            raise ValueError(f"need as many child as parent frames (>= 1), got {k} and {len(children)}")
+        p = np.asarray(translation_m, dtype=float)
+        q = np.asarray(quat_xyzw, dtype=float)
+        if p.shape != (n, k, 3) or q.shape != (n, k, 4):
+            raise ValueError(
+                f"translation_m and quat_xyzw must have shapes ({n}, {k}, 3) and ({n}, {k}, 4), "
+                f"got {p.shape} and {q.shape}"
+            )
+        log_ns, sec, nsec = _stamps(t)
+        tpl = self._template(("tf", parents, children), lambda: _tf_template(parents, children))
+        both = np.concatenate([p, q], axis=2)  # (n, k, 7)
+        rows = _fill(tpl, sec, nsec, [both[:, i] for i in range(k)])
+        self._add(self._channel(TF_STATIC_TOPIC if static else TF_TOPIC, TF_TYPE), log_ns, rows)
+
+    def write_static_transforms(
+        self,
+        t_s: float,
+        parent_frames: Sequence[str],
+        child_frames: Sequence[str],
+        translation_m: np.ndarray,
+        quat_xyzw: np.ndarray,
+    ) -> None:
+        """Write one TFMessage on /tf_static (translations (k, 3) [m], quaternions (k, 4) x, y, z, w)."""
+        k = len(parent_frames)
+        p = np.asarray(translation_m, dtype=float).reshape(1, k, 3)
+        q = np.asarray(quat_xyzw, dtype=float).reshape(1, k, 4)
+        self.write_transforms(np.array([t_s]), parent_frames, child_frames, p, q, static=True)
+
+    def write_robot_description(self, t_s: float, urdf: str) -> None:
+        """Write the robot's URDF once on :data:`ROBOT_DESCRIPTION_TOPIC` (std_msgs/String, latched) [s]."""
+        log_ns, _, _ = _stamps(np.array([t_s]))
+        self._add(self._channel(ROBOT_DESCRIPTION_TOPIC, STRING_TYPE), log_ns, [_encode_string(urdf)])
+
+    def write_markers(
+        self,
+        t_s: np.ndarray,
+        specs: Sequence[MarkerSpec],
+        pose: np.ndarray,
+        points: Sequence[np.ndarray | None],
+        topic: str = MARKERS_TOPIC,
+    ) -> None:
+        """Write n visualization_msgs/MarkerArray, each holding the markers of ``specs``.
+
+        Args:
+            t_s: Stamps, (n,) [s].
+            specs: The m markers (unique ns and id).
+            pose: Pose of each marker in its frame, (n, m, 7): position [m], then quaternion x, y, z, w.
+            points: Per marker, its points (n, n_points, 3) [m] in its frame, or None when n_points is 0.
+            topic: Topic name (normally :data:`MARKERS_TOPIC`).
+        """
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        specs = tuple(specs)
+        n, m = t.shape[0], len(specs)
+        keys = {(s.ns, s.id) for s in specs}
+        if m == 0 or len(keys) != m:
+            raise ValueError("specs must be at least one marker, with unique (ns, id)")
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (n, m, 7):
+            raise ValueError(f"pose must have shape ({n}, {m}, 7), got {pose.shape}")
+        if len(points) != m:
+            raise ValueError(f"points must have one entry per marker ({m}), got {len(points)}")
+        blocks = []
+        for i, (spec, pts) in enumerate(zip(specs, points, strict=True)):
+            blocks.append(pose[:, i])
+            if spec.n_points:
+                arr = np.asarray(pts, dtype=float)
+                if arr.shape != (n, spec.n_points, 3):
+                    want = (n, spec.n_points, 3)
+                    raise ValueError(
+                        f"points of marker {spec.ns}/{spec.id} must have shape {want}, got {arr.shape}"
+                    )
+                blocks.append(arr.reshape(n, 3 * spec.n_points))
+            elif pts is not None:
+                raise ValueError(f"marker {spec.ns}/{spec.id} has n_points = 0 but points were given")
+        log_ns, sec, nsec = _stamps(t)
+        tpl = self._template(("markers", specs), lambda: _marker_array_template(specs))
+        self._add(self._channel(topic, MARKER_ARRAY_TYPE), log_ns, _fill(tpl, sec, nsec, blocks))
+
     def write_metadata(self, name: str, data: dict[str, Any]) -> None:
         """Write an MCAP metadata record (values stored as strings), e.g. the trial's variant, start, seed."""
         if self._file is None:
@@ -655,6 +945,7 @@ class TrialRecord:
         metadata: MCAP metadata records by name.
         truncated: The file ended early (killed writer) or was damaged; everything before that was read.
         skipped_messages: Messages on the wanted topics that could not be decoded.
+        wrench_topic: The topic ``wrench`` was read from ("" when the file has none).
     """
 
     path: Path
@@ -668,6 +959,7 @@ class TrialRecord:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     truncated: bool = False
     skipped_messages: int = 0
+    wrench_topic: str = ""
 
     @property
     def start_time_s(self) -> float:
@@ -745,8 +1037,10 @@ def _scan(
             c.topic, s.name if s else "", s.encoding if s else "", s.data if s else b"", c.message_encoding
         )
         channels[c.id] = ch
-        wanted_type = _short(ch.schema_name) in wanted_types
-        keep[c.id] = ch if wanted is None or c.topic in wanted or wanted_type else None
+        # Viewer topics (/tf, markers, the URDF) are never decoded here: their payloads are not kept.
+        recorded = c.topic not in VIEWER_TOPIC_TYPES
+        by_type = recorded and (wanted is None or _short(ch.schema_name) in wanted_types)
+        keep[c.id] = ch if by_type or (wanted is not None and c.topic in wanted) else None
 
     def on_messages(buf: bytes | memoryview, start: int, end: int, inner: bool) -> bool:
         """Parse records in buf[start:end]. Returns False on a truncated record."""
@@ -1005,30 +1299,84 @@ def _pick(channels: dict[int, _Channel], topic: str, type_name: str, by_type: bo
     for ch in channels.values():
         if ch.topic == topic and _short(ch.schema_name) == want:
             return ch
-    if by_type:
-        same = [ch for ch in channels.values() if _short(ch.schema_name) == want]
+    if by_type:  # never a viewer topic: /robot_description is a String but not the events
+        same = [
+            ch
+            for ch in channels.values()
+            if _short(ch.schema_name) == want and ch.topic not in VIEWER_TOPIC_TYPES
+        ]
         if len(same) == 1:
             return same[0]
     return None
+
+
+_WRENCH_TOPIC_CHOICE: contextvars.ContextVar[str | None] = contextvars.ContextVar("wrench", default=None)
+
+
+@contextlib.contextmanager
+def wrench_topic_choice(topic: str | None) -> Iterator[None]:
+    """Within the block, :func:`read_log` calls that name no ``wrench_topic`` use ``topic`` (None: the
+    default rule). The report scopes its ``--wrench-topic`` this way, so that every reader of a bag in one
+    report (rows, figures) takes the force from the same topic."""
+    token = _WRENCH_TOPIC_CHOICE.set(topic)
+    try:
+        yield
+    finally:
+        _WRENCH_TOPIC_CHOICE.reset(token)
+
+
+def probe_mcap(path: str | Path) -> str | None:
+    """Why ``path`` cannot be an MCAP file ("zero bytes", "not an MCAP file", ...), or None if it starts
+    like one. Reads 8 bytes: for skipping hopeless files before decoding anything."""
+    path = Path(path)
+    try:
+        if not path.is_file():
+            return "not a regular file"
+        if path.stat().st_size == 0:
+            return "zero bytes"
+        with path.open("rb") as f:
+            head = f.read(len(_MAGIC))
+    except OSError as err:
+        return f"unreadable: {err.strerror or err}"
+    return None if head == _MAGIC else "not an MCAP file"
+
+
+def _pick_wrench(channels: dict[int, _Channel], topic: str | None, path: Path) -> _Channel | None:
+    """The wrench channel: ``topic`` when given (strictly); else :data:`WRENCH_TOPIC`, else the only
+    WrenchStamped channel. Several WrenchStamped channels and none of them the default: refused."""
+    exact = _pick(channels, topic or WRENCH_TOPIC, WRENCH_TYPE, by_type=False)
+    if exact is not None or topic is not None:
+        return exact
+    same = sorted({ch.topic for ch in channels.values() if _short(ch.schema_name) == _short(WRENCH_TYPE)})
+    if len(same) > 1:
+        raise AmbiguousInputError(
+            f"{path}: {len(same)} WrenchStamped topics ({', '.join(same)}) and none is {WRENCH_TOPIC}; "
+            "choose one with --wrench-topic"
+        )
+    return _pick(channels, same[0], WRENCH_TYPE, by_type=False) if same else None
 
 
 def read_log(
     path: str | Path,
     topics: Iterable[str] | None = None,
     *,
-    wrench_topic: str = WRENCH_TOPIC,
+    wrench_topic: str | None = None,
     tool_pose_topic: str = TOOL_POSE_TOPIC,
     grasp_pose_topic: str = GRASP_POSE_TOPIC,
 ) -> TrialRecord:
     """Read a trial log (or any ROS 2 MCAP bag with these topics and types) into DataFrames.
 
-    A topic that is absent gives an empty table. When the wrench, joint-state, plan or event topic has another
+    A topic that is absent gives an empty table. When the joint-state, plan or event topic has another
     name but exactly one channel of its type exists (a bag from another driver), that channel is used.
+
+    The wrench (the force every verdict rests on) is never guessed: ``wrench_topic`` when given, else
+    :data:`WRENCH_TOPIC`, else the bag's only WrenchStamped topic; a bag with several WrenchStamped topics
+    (raw and filtered, say) and none of them the default raises :class:`AmbiguousInputError`.
 
     Args:
         path: The ``.mcap`` file.
         topics: Decode only these topic names (the others stay empty); None: all.
-        wrench_topic: Topic of the WrenchStamped messages.
+        wrench_topic: Topic of the WrenchStamped messages (None: the rule above).
         tool_pose_topic: Topic of the tool0 PoseStamped messages.
         grasp_pose_topic: Topic of the grasp-point PoseStamped messages.
 
@@ -1037,8 +1385,10 @@ def read_log(
 
     Raises:
         InputFileError: missing or unreadable file, or not an MCAP file.
+        AmbiguousInputError: several WrenchStamped topics and no rule to choose (see above).
     """
     path = Path(path)
+    wrench_topic = wrench_topic if wrench_topic is not None else _WRENCH_TOPIC_CHOICE.get()
     if not path.is_file():
         raise InputFileError(f"{path}: MCAP file not found")
     try:
@@ -1047,7 +1397,7 @@ def read_log(
         raise InputFileError(f"{path}: cannot read: {err}") from None
     if not data.startswith(_MAGIC):
         raise InputFileError(f"{path}: not an MCAP file (bad magic bytes)")
-    wanted = None if topics is None else set(topics)
+    wanted = None if topics is None else set(topics) | ({wrench_topic} if wrench_topic else set())
     channels, metadata, truncated = _scan(data, wanted)
     skipped = [0]
 
@@ -1057,7 +1407,10 @@ def read_log(
             return _empty(cols)
         return _decode_stamped(ch, n, cols[1:-1], skipped)
 
-    wrench = stamped(wrench_topic, WRENCH_TYPE, 6, WRENCH_COLUMNS, True)
+    want_wrench = wanted is None or WRENCH_TOPIC in wanted or wrench_topic is not None
+    wrench_ch = _pick_wrench(channels, wrench_topic, path) if want_wrench else None
+    wrench_topic_used = wrench_ch.topic if wrench_ch is not None and wrench_ch.datas else ""
+    wrench = stamped(wrench_topic_used, WRENCH_TYPE, 6, WRENCH_COLUMNS, False)
     tool = stamped(tool_pose_topic, POSE_TYPE, 7, POSE_COLUMNS, False)
     grasp = stamped(grasp_pose_topic, POSE_TYPE, 7, POSE_COLUMNS, False)
     js_ch = _pick(channels, JOINT_STATES_TOPIC, JOINT_STATE_TYPE, True)
@@ -1080,6 +1433,7 @@ def read_log(
         metadata=metadata,
         truncated=truncated,
         skipped_messages=skipped[0],
+        wrench_topic=wrench_topic_used,
     )
 
 
@@ -1088,12 +1442,23 @@ __all__ = [
     "EVENTS_TOPIC",
     "GRASP_POSE_TOPIC",
     "JOINT_STATES_TOPIC",
+    "LATCHED_TOPICS",
+    "MARKERS_TOPIC",
+    "MARKER_ARROW",
+    "MARKER_CUBE",
+    "MARKER_LINE_STRIP",
+    "MARKER_SPHERE",
     "MSGDEFS",
     "PLAN_TOPIC",
+    "ROBOT_DESCRIPTION_TOPIC",
+    "TF_STATIC_TOPIC",
+    "TF_TOPIC",
     "TOOL_POSE_TOPIC",
     "TOPIC_TYPES",
+    "VIEWER_TOPIC_TYPES",
     "WRENCH_TOPIC",
     "Event",
+    "MarkerSpec",
     "TrialLog",
     "TrialRecord",
     "event_failure",
@@ -1101,6 +1466,9 @@ __all__ = [
     "event_plan",
     "event_replan",
     "msgdef",
+    "offered_qos_profiles",
     "parse_event",
+    "probe_mcap",
     "read_log",
+    "wrench_topic_choice",
 ]

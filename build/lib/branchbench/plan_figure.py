@@ -107,8 +107,9 @@ def plan_figure(
         ax.add_collection3d(Line3DCollection(segs, colors=_AXIS_COLOURS[axis], linewidths=1.3))
 
     ax.scatter(*plan.start_in_base, color="tab:green", s=40, depthshade=False, label="start")
-    for line in _sphere_lines(plan.goal_in_base, plan.goal_radius_m, 6):
-        ax.plot(*line.T, color="tab:red", lw=0.6, alpha=0.6)
+    # Each sphere is one collection of its meridians and parallels (not one Line3D per line).
+    goal_sphere = _sphere_lines(plan.goal_in_base, plan.goal_radius_m, 6)
+    ax.add_collection3d(Line3DCollection(goal_sphere, colors="tab:red", linewidths=0.6, alpha=0.6))
     ax.scatter(
         *plan.goal_in_base,
         color="tab:red",
@@ -121,14 +122,16 @@ def plan_figure(
     if branch_base_in_base_m is not None and grasp_arc_length_m is not None:
         base = np.asarray(branch_base_in_base_m, float)
         upper_lo = np.maximum(lo, [-np.inf, -np.inf, base[2]])
-        for k, line in enumerate(_sphere_lines(base, grasp_arc_length_m, 8, upper_lo, hi)):
-            ax.plot(
-                *line.T,
-                color="tab:purple",
-                lw=0.5,
+        reach = _sphere_lines(base, grasp_arc_length_m, 8, upper_lo, hi)
+        ax.add_collection3d(
+            Line3DCollection(
+                reach,
+                colors="tab:purple",
+                linewidths=0.5,
                 alpha=0.35,
-                label=f"reach |q - base| <= L = {grasp_arc_length_m} m" if k == 0 else None,
+                label=f"reach |q - base| <= L = {grasp_arc_length_m} m",
             )
+        )
 
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])

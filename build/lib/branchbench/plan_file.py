@@ -263,13 +263,9 @@ def save_plan(path: str | Path, pf: PlanFile) -> Path:
         ``path`` as a Path.
 
     Raises:
-        InputFileError: the directory does not exist or is not writable.
+        OutputPathError: the directory does not exist or is not writable, or something other than a
+            regular file (a link, directory, device) is at ``path``.
+        DiskFullError: no space left (an existing file is kept).
         ValueError: ``pf.meta`` holds something that is not JSON-serializable or a non-finite float.
     """
-    path = Path(path)
-    text = dumps_plan(pf)
-    try:
-        write_text(path, text)
-    except OSError as err:
-        raise InputFileError(f"{path}: cannot write plan file: {err}") from None
-    return path
+    return write_text(Path(path), dumps_plan(pf))

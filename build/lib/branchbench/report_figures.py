@@ -22,6 +22,7 @@ import pandas as pd
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from branchbench import log, paper_data
 from branchbench.atomic import save_figure
@@ -279,19 +280,20 @@ def paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     for i, s in enumerate(starts):
         ax = fig.add_subplot(nrows, ncols, i + 1, projection="3d")
         rows = with_logs[with_logs["start"] == s]
+        # One collection per panel (not one Line3D per trial): 150 trials draw as 5 artists.
+        lines, colours, styles = [], [], []
         for _, row in rows.iterrows():
             rec = log.read_log(row["log_path"], topics=_PATH_TOPICS)
-            p = _downsample(_executed_path(rec, ctx))
-            if len(p):
-                ax.plot(
-                    p[:, 0],
-                    p[:, 1],
-                    p[:, 2],
-                    color=_outcome_colour(row["outcome"]),
-                    ls=VARIANT_STYLES.get(row["variant"], "-."),
-                    lw=0.9,
-                    alpha=0.8,
-                )
+            p = _downsample(_executed_path(rec, ctx))  # (k, 3) [m]
+            if len(p) > 1:
+                lines.append(p)
+                colours.append(_outcome_colour(row["outcome"]))
+                styles.append(VARIANT_STYLES.get(row["variant"], "-."))
+        if lines:
+            ax.add_collection3d(
+                Line3DCollection(lines, colors=colours, linestyles=styles, linewidths=0.9, alpha=0.8)
+            )
+            ax.auto_scale_xyz(*np.vstack(lines).T, had_data=True)
         ax.scatter(*ctx.goal_m, color="tab:green", marker="*", s=80)
         if 1 <= s <= len(ctx.starts_m):
             ax.scatter(*ctx.starts_m[s - 1], color="tab:blue", marker="^", s=30)

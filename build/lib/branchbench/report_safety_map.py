@@ -10,6 +10,7 @@ import json
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,16 +52,27 @@ def sampled_table(sampled: SampledMap):  # noqa: ANN201 (pandas imported lazily)
     )
 
 
-def plot_safety_map(sampled: SampledMap, dense: DenseMap, path: Path) -> None:
-    """Fig. 4: sampled end-points by zone, the dense map faintly behind, the base and the reach circle."""
-    import matplotlib
+def _zone_axes(ax: Any, L: float) -> None:
+    """Square x-z axes of +-1.05 L around the clamped base."""
+    ax.set_xlim(-L * 1.05, L * 1.05)
+    ax.set_ylim(-L * 1.05, L * 1.05)
+    ax.set_aspect("equal")
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def plot_safety_map(sampled: SampledMap, dense: DenseMap, path: Path) -> None:
+    """Fig. 4: sampled end-points by zone, the dense map faintly behind, the base and the reach circle.
+
+    Drawn cheaply (this runs on every ``branchbench safety-map``): the object API on the Agg canvas, one
+    rasterized image for the dense map, one scatter per zone, fixed margins (one draw, where
+    ``bbox_inches="tight"`` draws twice).
+    """
     from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
 
     L = sampled.length_m
-    fig, ax = plt.subplots(figsize=(6.2, 5.6))
+    fig = Figure(figsize=(5.6, 5.6))
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.09, top=0.94)
+    ax = fig.subplots()
     cmap = ListedColormap([ZONE_COLOURS[z] for z in ZONE_NAMES])
     zones = dense.zones.astype(float).T  # (nz, nr)
     full = np.concatenate([zones[:, :0:-1], zones], axis=1)  # mirror r -> -r for the x-z plane
@@ -73,6 +85,7 @@ def plot_safety_map(sampled: SampledMap, dense: DenseMap, path: Path) -> None:
         vmax=2.5,
         alpha=0.18,
         interpolation="nearest",
+        rasterized=True,
     )
     for code, name in enumerate(ZONE_NAMES):
         sel = sampled.zones == code
@@ -82,45 +95,49 @@ def plot_safety_map(sampled: SampledMap, dense: DenseMap, path: Path) -> None:
     ax.plot(L * np.cos(t), L * np.sin(t), "k--", lw=0.8, label="reach |p| = L")
     ax.plot([0], [0], "ks", ms=7, label="clamped base")
     ax.plot([0, 0], [0, L], "k-", lw=1.5, alpha=0.5, label="rest shape")
-    ax.set_xlim(-L * 1.05, L * 1.05)
-    ax.set_ylim(-L * 1.05, L * 1.05)
-    ax.set_aspect("equal")
+    _zone_axes(ax, L)
     ax.set_xlabel("x relative to base [m]")
     ax.set_ylabel("z relative to base [m]")
     ax.set_title(f"Safety map: {len(sampled.shapes)} end-points, L = {L:.2f} m, seed {sampled.seed}")
     ax.legend(loc="lower left", fontsize=8, framealpha=0.9)
-    save_figure(fig, path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, dpi=130)
 
 
 def plot_branch_shapes(sampled: SampledMap, path: Path, per_zone: int = 5) -> None:
-    """Fig. 2a: a few solved minimum-energy shapes from each zone."""
-    import matplotlib
+    """Fig. 2a: a few solved minimum-energy shapes from each zone.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Per zone one LineCollection holds the shapes and one scatter their tips (colours from the default
+    cycle), however many shapes ``per_zone`` asks for.
+    """
+    from matplotlib import rcParams
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
 
     L = sampled.length_m
-    fig, axes = plt.subplots(1, 3, figsize=(11, 4.0), sharex=True, sharey=True)
+    cycle = rcParams["axes.prop_cycle"].by_key()["color"]
+    fig = Figure(figsize=(10.0, 4.0))
+    fig.subplots_adjust(left=0.085, right=0.985, bottom=0.13, top=0.84, wspace=0.16)
+    axes = fig.subplots(1, 3, sharex=True, sharey=True)
     for ax, name in zip(axes, ZONE_NAMES, strict=True):
         solved = [s for s in sampled.shapes if s.zone == name and s.ok]
-        for s in solved[:per_zone]:
-            (line,) = ax.plot(*s.points.T, lw=1.6)
-            ax.plot(*s.tip_m, "o", color=line.get_color(), ms=5)
+        shown = solved[:per_zone]
+        colours = [cycle[i % len(cycle)] for i in range(len(shown))]
+        if shown:
+            ax.add_collection(LineCollection([s.points for s in shown], colors=colours, linewidths=1.6))
+            tips = np.array([s.tip_m for s in shown])  # (k, 2) [m]
+            ax.scatter(tips[:, 0], tips[:, 1], s=25, c=colours, zorder=3)
         unsolved = [s for s in sampled.shapes if s.zone == name and not s.ok][:per_zone]
-        for s in unsolved:
-            ax.plot(*s.tip_m, "x", color="k", ms=6)
+        if unsolved:
+            tips = np.array([s.tip_m for s in unsolved])  # (k, 2) [m]
+            ax.scatter(tips[:, 0], tips[:, 1], s=36, c="k", marker="x", linewidths=1.2)
         ax.plot([0], [0], "ks", ms=6)
         ax.set_title(f"{name}: {len(solved)} solved" + (f", {len(unsolved)}+ unsolved" if unsolved else ""))
-        ax.set_aspect("equal")
-        ax.set_xlim(-L * 1.05, L * 1.05)
-        ax.set_ylim(-L * 1.05, L * 1.05)
+        _zone_axes(ax, L)
         ax.set_xlabel("x [m]")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("z [m]")
     fig.suptitle("Minimum bending energy shapes (x: unsolved / out of reach)")
-    save_figure(fig, path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, dpi=130)
 
 
 def write_safety_map_outputs(

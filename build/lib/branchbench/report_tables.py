@@ -28,23 +28,23 @@ VARIANT_ORDER = ("baseline", "informed", "force-aware")
 
 
 def wilson_interval(successes: int, trials: int, z: float = WILSON_Z) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion.
+    """Wilson score interval of a binomial proportion (scipy's ``binomtest(...).proportion_ci``).
 
     Args:
         successes: Successes k.
         trials: Trials n (0 gives (nan, nan)).
-        z: Normal quantile (1.96 for 95 %).
+        z: Normal quantile of the two-sided interval (1.96 for 95 %).
 
     Returns:
         (low, high) as fractions in [0, 1].
     """
     if trials <= 0:
         return (math.nan, math.nan)
-    p = successes / trials
-    denom = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    from scipy.stats import binomtest
+
+    confidence = math.erf(z / math.sqrt(2.0))  # two-sided level whose normal quantile is z
+    ci = binomtest(int(successes), int(trials)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def ordered_variants(variants: Sequence[str]) -> list[str]:
@@ -97,6 +97,9 @@ def _row(variant: str, start: Any, xyz: np.ndarray, dist: float, ts: pd.DataFram
     tt, tt_sd = _mean_sd(ts["trial_time_s"])
     rp, rp_sd = _mean_sd(ts["replans"])
     go, _ = _mean_sd(ts.loc[ok, "goal_offset_m"])
+    fa, fa_sd = (
+        _mean_sd(ts["flower_camera_angle_deg"]) if "flower_camera_angle_deg" in ts else (math.nan,) * 2
+    )
     row: dict[str, Any] = {
         "variant": variant,
         "start": start,
@@ -116,6 +119,8 @@ def _row(variant: str, start: Any, xyz: np.ndarray, dist: float, ts: pd.DataFram
         "trial_time_sd_s": tt_sd,
         "replans": rp,
         "replans_sd": rp_sd,
+        "flower_angle_deg": fa,
+        "flower_angle_sd_deg": fa_sd,
     }
     row.update(_paper_cells(variant, start, xyz))
     return row
@@ -214,6 +219,7 @@ _HEADERS = (
     "Planning time (s)",
     "Replanning attempts",
     "Success",
+    "Flower-camera angle (deg)",
 )
 
 
@@ -234,14 +240,18 @@ def _cells(r: pd.Series) -> list[tuple[str, str]]:
         ),
         (_pm(r["replans"], r["replans_sd"], 1), _pm(r["paper_replans"], r["paper_replans_sd"], 2)),
         (_success_cell(r), _paper_success_cell(r)),
+        (_pm(r["flower_angle_deg"], r["flower_angle_sd_deg"], 1), "–"),
     ]
 
 
 CAPTION = (
     "Per start: mean ± sd over all trials (path length of the executed grasp-point path, planning time = "
-    "simulated trial time from start to end, replans), goal offset over the successful trials; success = "
+    "trial time from start to end, simulated motion plus planning compute as the 400 s limit counts it, "
+    "replans), goal offset over the successful trials; success = "
     "grasp point within the goal radius with the branch held. Total: success rate with its Wilson 95 % "
-    "interval. Paper values: the paper's Table I (force-aware planner only), matched to a start by its "
+    "interval. Flower-camera angle: between the flower's facing direction and its line of sight to the "
+    "camera at the end of the trial (beyond the paper, which reports no angle; success stays its rule, about "
+    "position only). Paper values: the paper's Table I (force-aware planner only), matched to a start by its "
     "position."
 )
 
@@ -267,8 +277,34 @@ def table_markdown(table: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+_TEX = {
+    "\\": r"\textbackslash{}",
+    "{": r"\{",
+    "}": r"\}",
+    "$": r"\$",
+    "&": r"\&",
+    "#": r"\#",
+    "%": r"\%",
+    "_": r"\_",
+    "^": r"\textasciicircum{}",
+    "~": r"\textasciitilde{}",
+    "<": r"\textless{}",
+    ">": r"\textgreater{}",
+    "|": r"\textbar{}",
+    "±": r"$\pm$",
+    "–": "--",
+    "—": "---",
+    "≤": r"$\leq$",
+    "≥": r"$\geq$",
+    "×": r"$\times$",
+    "°": r"$^\circ$",
+}
+"""Every character LaTeX treats specially, and the typographic ones the tables use, as LaTeX text."""
+
+
 def _tex_escape(s: str) -> str:
-    return s.replace("±", r"$\pm$").replace("%", r"\%").replace("_", r"\_").replace("–", "--")
+    """``s`` as LaTeX text: one pass over the characters, so a replacement is never escaped again."""
+    return "".join(_TEX.get(ch, ch) for ch in str(s))
 
 
 def table_latex(table: pd.DataFrame) -> str:
@@ -282,7 +318,7 @@ def table_latex(table: pd.DataFrame) -> str:
         r"\begin{tabular}{|l|l|l|l|l|l|l|l|}",
         r"\hline",
     ]
-    lines.append(" & ".join(rf"\textbf{{{h.replace('%', chr(92) + '%')}}}" for h in _HEADERS) + r" \\ \hline")
+    lines.append(" & ".join(rf"\textbf{{{_tex_escape(h)}}}" for h in _HEADERS) + r" \\ \hline")
     for variant in ordered_variants(list(table["variant"].unique())):
         lines.append(rf"\multicolumn{{8}}{{|l|}}{{\textbf{{{_tex_escape(variant)}}}}} \\ \hline")
         for _, r in table[table["variant"] == variant].iterrows():
@@ -333,7 +369,11 @@ def _peak_column(trials: pd.DataFrame, threshold_mode: str) -> pd.Series:
 
 
 def check_claims(
-    trials: pd.DataFrame, threshold_n: float, slip_force_n: float, threshold_mode: str
+    trials: pd.DataFrame,
+    threshold_n: float,
+    slip_force_n: float,
+    threshold_mode: str,
+    load_basis: str = "",
 ) -> list[ClaimCheck]:
     """Check each claim of :data:`branchbench.paper_data.CLAIMS` against the trials.
 
@@ -342,9 +382,13 @@ def check_claims(
         threshold_n: The run's force bound [N].
         slip_force_n: The run's slip force [N].
         threshold_mode: "per_axis" or "norm" (which peak the force claims use).
+        load_basis: What that reading is a load of (e.g. the absolute load on a branch at rest when
+            grasped, or the change since a preloaded start); stated in every force verdict.
     """
     peak = _peak_column(trials, threshold_mode)
     what = "peak max-axis |F_i|" if threshold_mode != "norm" else "peak |F|"
+    if load_basis:
+        what = f"{what} ({load_basis})"
     checks = []
     for claim in paper_data.CLAIMS:
         sel = trials["variant"] == claim.variant
@@ -374,7 +418,11 @@ def _c_baseline(claim, tv, pk, n, what, thr, slip_n) -> ClaimCheck:
             measured += (
                 f" After the slip the force reading settles at median |F| {after.median():.1f} N "
                 f"(max {after.max():.1f} N, {len(after)} logged slips)"
-                "; the paper's trace drops to zero."
+                + (
+                    "; it drops to about zero, as the paper's does."
+                    if after.median() < 5.0
+                    else "; the paper's trace drops to zero."
+                )
             )
     verdict = "agrees" if slips >= n / 2 else ("partly" if slips > 0 else "disagrees")
     return ClaimCheck(
@@ -492,6 +540,36 @@ def summary_markdown(
         if c.rule:
             lines += ["", f"*Rule:* {c.rule}."]
         lines.append("")
+    lines += flower_markdown(trials)
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(lines)
+
+
+def flower_markdown(trials: pd.DataFrame) -> list[str]:
+    """The flower-camera angle at the end of the trials, per variant (beyond the paper)."""
+    if "flower_camera_angle_deg" not in trials:
+        return []
+    lines = [
+        "## The flower and the camera (beyond the paper)",
+        "",
+        "Angle between the flower's facing direction and its line of sight to the camera at the end of each "
+        "trial [deg]. The paper's task is to turn the flower towards the camera; its success rule (and ours) "
+        "is about the grasp point's position only, so this is reported beside it.",
+        "",
+        "| variant | trials | median | 25-75 % | max | successes within 10 deg |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v in ordered_variants(list(trials["variant"].unique())):
+        tv = trials[trials["variant"] == v]
+        a = pd.to_numeric(tv["flower_camera_angle_deg"], errors="coerce")
+        ok = tv["success"].astype(bool)
+        if a.dropna().empty:
+            lines.append(f"| {v} | {len(tv)} | – | – | – | – |")
+            continue
+        q1, q2, q3 = a.quantile([0.25, 0.5, 0.75])
+        within = int(((a <= 10.0) & ok).sum())
+        lines.append(
+            f"| {v} | {len(tv)} | {q2:.1f} | {q1:.1f}-{q3:.1f} | {a.max():.1f} | {within}/{int(ok.sum())} |"
+        )
+    return lines + [""]

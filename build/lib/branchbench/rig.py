@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from branchbench.config import ExperimentConfig
+from branchbench.errors import BranchbenchError, NoPlanError
 from branchbench.task import StartTask, TaskGeometry, build_task
 
 if TYPE_CHECKING:
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
     from branchbench.model import BranchModel
     from branchbench.planner import Planner
     from branchbench.safety_map import SafetyMap
-    from branchbench.simulation import Simulation
+    from branchbench.simulation import Simulation, Viewer
     from branchbench.trial import TrialResult, TrialSpec
 
 #: Compiled simulations kept per rig (start x jittered stiffness); the oldest is dropped beyond this.
@@ -42,7 +43,13 @@ class TrialRig:
 
         self.cfg = cfg
         self.model = model or BranchModel(cfg.model)
-        self.task: TaskGeometry = build_task(cfg, self.model)
+        # A task with no natural pose (a start or the goal out of the branch's reach) is no reason to stop a
+        # campaign: every trial of it is recorded with the reason (no-plan for the goal, error otherwise).
+        self.task_error: BranchbenchError | None = None
+        try:
+            self.task: TaskGeometry = build_task(cfg, self.model)
+        except BranchbenchError as err:
+            self.task_error = err
         self._maps: dict[tuple[float, ...], SafetyMap] = {}
         self._planners: dict[tuple[str, tuple[float, ...]], Planner] = {}
         self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
@@ -111,14 +118,40 @@ class TrialRig:
         if key not in self._sims:
             if len(self._sims) >= _MAX_SIMULATIONS:
                 self._sims.popitem(last=False)
-            self._sims[key] = Simulation.build(tcfg, np.random.default_rng(0), self.rest_vertices(start_task))
+            sim = Simulation.build(tcfg, np.random.default_rng(0), self.rest_vertices(start_task))
+            sim.attach_viewer(self._viewer(sim))
+            self._sims[key] = sim
         self._sims.move_to_end(key)
         return self._sims[key]
 
+    def _viewer(self, sim: Simulation) -> Viewer:
+        """The 3D-viewer topics of this rig's trial logs: the robot, the rod, the flower, the camera."""
+        from branchbench.ros_scene import SceneFrames
+        from branchbench.simulation import Viewer
+
+        goal = np.array(self.cfg.campaign.goal_m)
+        camera = self.task.camera_in_base_m
+        frames = SceneFrames.from_config(
+            self.cfg, sim.kin, camera_in_base_m=camera, camera_direction_in_base=goal - camera
+        )
+        return Viewer(
+            frames,
+            sim.scene.geometry,
+            self.cfg.branch.grasp_arc_length_m,
+            self.task.flower_arc_m,
+            self.task.flower_normal_in_tool,
+        )
+
     def run(self, spec: TrialSpec, log: TrialLog | None = None) -> TrialResult:
         """Run one trial of the campaign (its branch jitter drawn from the spec's seed)."""
-        from branchbench.trial import jittered_config, run_trial, trial_streams
+        from branchbench.trial import jittered_config, run_trial, trial_streams, unstarted_result
 
+        if self.task_error is not None:
+            outcome = "no-plan" if isinstance(self.task_error, NoPlanError) else "error"
+            reason = str(self.task_error) if outcome == "no-plan" else f"{type(self.task_error).__name__}: "
+            return unstarted_result(
+                self.cfg, spec, outcome, reason + ("" if outcome == "no-plan" else str(self.task_error))
+            )
         branch_rng, _, _ = trial_streams(spec)
         tcfg = jittered_config(self.cfg, branch_rng)
         start_task = self.task.start(spec.start)

@@ -17,6 +17,8 @@ import hashlib
 import io
 import json
 import math
+import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
@@ -24,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from branchbench.atomic import write_bytes
+from branchbench.atomic import check_output_path, ensure_dir, write_bytes
 from branchbench.config import ModelConfig
 from branchbench.model import BranchModel, BranchShape
 
@@ -180,8 +182,8 @@ def _cache_path(cfg: ModelConfig, rest: np.ndarray | None = None) -> Path:
 
 
 def save_dense_map(dense: DenseMap, path: Path) -> None:
-    """Write ``dense`` to ``path`` atomically (temp file + rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write ``dense`` to ``path`` atomically (temp file + rename), creating its directory."""
+    ensure_dir(path.parent, what="cache directory")
     buf = io.BytesIO()
     np.savez_compressed(
         buf,
@@ -197,11 +199,30 @@ def save_dense_map(dense: DenseMap, path: Path) -> None:
 
 
 def load_dense_map(path: Path) -> DenseMap:
-    """Read a dense map written by :func:`save_dense_map`."""
-    with np.load(path) as f:
-        return DenseMap(
-            f["r_hat"], f["z_hat"], f["zones"], f["force_hat"], f["energy_hat"], f["coeffs"], str(f["key"])
-        )
+    """Read a dense map written by :func:`save_dense_map`.
+
+    Raises:
+        ValueError: the file is not such a map (truncated, empty, arrays missing or of inconsistent shapes,
+            unknown zone codes); OSError: it cannot be read.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            r, z, zones, force = (f[k] for k in ("r_hat", "z_hat", "zones", "force_hat"))
+            dense = DenseMap(r, z, zones, force, f["energy_hat"], f["coeffs"], str(f["key"]))
+    except (EOFError, KeyError, zipfile.BadZipFile, zlib.error) as err:
+        raise ValueError(f"{path}: not a dense-map cache ({type(err).__name__}: {err})") from None
+    nr, nz = dense.r_hat.shape[0], dense.z_hat.shape[0]
+    shapes_ok = (
+        dense.r_hat.ndim == 1
+        and dense.z_hat.ndim == 1
+        and dense.zones.shape == (nr, nz)
+        and dense.force_hat.shape == (nr, nz, 2)
+        and dense.energy_hat.shape == (nr, nz)
+        and dense.coeffs.shape[:2] == (nr, nz)
+    )
+    if not shapes_ok or not np.isin(dense.zones, [int(z) for z in Zone]).all():
+        raise ValueError(f"{path}: dense-map cache with inconsistent arrays")
+    return dense
 
 
 def load_or_build_dense_map(
@@ -212,6 +233,8 @@ def load_or_build_dense_map(
 ) -> DenseMap:
     """The dense map for ``model``'s settings (and rest shape), from the disk cache when present and valid."""
     path = _cache_path(model.cfg, rest)
+    if use_cache:
+        check_output_path(path)  # a planted directory or link is refused before a 5 s build, not after
     if use_cache and path.is_file():
         try:
             dense = load_dense_map(path)
@@ -220,8 +243,8 @@ def load_or_build_dense_map(
                 model.cfg.dense_z_cells,
             ):
                 return dense
-        except (OSError, ValueError, KeyError):
-            pass  # unreadable cache: rebuild it
+        except (OSError, ValueError):
+            pass  # truncated, empty or foreign cache: rebuild it (and replace it atomically)
     dense = build_dense_map(model, progress, rest=rest)
     if use_cache:
         save_dense_map(dense, path)

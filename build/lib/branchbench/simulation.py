@@ -25,19 +25,51 @@ from branchbench.config import ExperimentConfig
 from branchbench.errors import SimulationError, SolverError
 from branchbench.force_stop import ForceStop, force_level
 from branchbench.kinematics import Kinematics, matrix_to_quat_xyzw, quat_xyzw_to_matrix
-from branchbench.scene import Scene, SceneIds, build_scene, check_warnings, rod_vertices_on_curve
+from branchbench.scene import (
+    BranchGeometry,
+    Scene,
+    SceneIds,
+    build_scene,
+    check_warnings,
+    rod_vertices_on_curve,
+)
 from branchbench.sensing import ForceSensor
 from branchbench.servo import PoseServo, WaypointFollower
 
 if TYPE_CHECKING:
     from branchbench.log import TrialLog
     from branchbench.model import BranchModel
+    from branchbench.ros_scene import SceneFrames
 
 FollowStatus = Literal["done", "goal", "force", "slip", "timeout", "stuck", "error"]
 #: Samples buffered before they are written to the trial log (1 s at the FT300's 100 Hz).
 _LOG_EVERY_SAMPLES = 100
 SENSOR_FRAME = "tool0"  # the FT300 sits on the flange: sensor frame = tool0
 BASE_FRAME = "base_link"
+
+
+@dataclass(frozen=True)
+class Viewer:
+    """What a trial log shows in a 3D viewer (:mod:`branchbench.ros_scene`), and where the flower is."""
+
+    frames: SceneFrames
+    geometry: BranchGeometry
+    grasp_arc_length_m: float
+    flower_arc_m: float
+    flower_normal_in_tool: np.ndarray
+
+    def flowers(self, rod_vertices_in_base: np.ndarray, quat_tool_xyzw: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Flower positions and normals (n, 3) for rods (n, V, 3) held at tool0 orientations (n, 4)."""
+        from branchbench.task import flower_on_rod
+
+        return flower_on_rod(
+            rod_vertices_in_base,
+            self.geometry,
+            self.grasp_arc_length_m,
+            self.flower_arc_m,
+            quat_tool_xyzw,
+            self.flower_normal_in_tool,
+        )
 
 
 @dataclass(frozen=True)
@@ -104,7 +136,7 @@ def _distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarra
 class _Recorder:
     """Preallocated per-sample buffers (no per-row Python lists)."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, n_vertices: int = 0) -> None:
         self.n = 0
         self.t = np.empty(n)
         self.wrench = np.empty((n, 6))
@@ -115,9 +147,10 @@ class _Recorder:
         self.q = np.empty((n, 6))
         self.qd = np.empty((n, 6))
         self.effort = np.empty((n, 6))
+        self.rod = np.empty((n, n_vertices, 3))  # rod vertices, for the viewer's markers [m]
 
     def grow(self) -> None:
-        for name in ("t", "wrench", "R_sensor", "p_grasp", "p_tool", "q_tool", "q", "qd", "effort"):
+        for name in ("t", "wrench", "R_sensor", "p_grasp", "p_tool", "q_tool", "q", "qd", "effort", "rod"):
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.empty_like(a)]))
 
@@ -133,6 +166,8 @@ class _Recorder:
         self.q[i] = d.qpos[ids.arm_qpos]
         self.qd[i] = d.qvel[ids.arm_dof]
         self.effort[i] = d.actuator_force[ids.arm_actuators]
+        if self.rod.shape[1]:
+            self.rod[i] = d.flexvert_xpos
         self.n += 1
 
 
@@ -172,6 +207,7 @@ class Simulation:
         self._free = np.arange(2, scene.geometry.n_vertices)
         self._started = False
         self._last_sample_t: float | None = None  # time of the last sensor sample of the previous follow()
+        self.viewer: Viewer | None = None
 
     def _steps(self, rate_hz: float, name: str) -> int:
         k = 1.0 / (rate_hz * self.cfg.scene.timestep_s)
@@ -383,8 +419,18 @@ class Simulation:
             mujoco.mj_step(m, d, self.steps_per_control)
             check_warnings(d, d.time)
 
+    def attach_viewer(self, viewer: Viewer) -> None:
+        """Also write the viewer topics (robot, frames, rod, flower, camera, goal) to every trial log."""
+        self.viewer = viewer
+
+    def start_log(self, log: TrialLog) -> None:
+        """Write what a log holds once, at the settled start: the viewer's static topics."""
+        if self.viewer is not None:
+            self.viewer.frames.write_static(log, self.time_s)
+
     def _log_samples(self, log: TrialLog, rec: _Recorder, lo: int, hi: int) -> None:
-        """Write recorded samples [lo, hi) as wrench, tool and grasp poses and joint states."""
+        """Write recorded samples [lo, hi) as wrench, tool and grasp poses and joint states (and, with a
+        viewer attached, /tf and the rod, flower, camera and goal markers)."""
         from branchbench.log import GRASP_POSE_TOPIC, TOOL_POSE_TOPIC
 
         t = rec.t[lo:hi]
@@ -395,6 +441,10 @@ class Simulation:
         log.write_joint_states(
             t, list(self.scene.joint_names), rec.q[lo:hi], rec.qd[lo:hi], rec.effort[lo:hi]
         )
+        if self.viewer is not None and rec.rod.shape[1]:
+            rod = rec.rod[lo:hi]
+            flower, normal = self.viewer.flowers(rod, q_xyzw)
+            self.viewer.frames.write_samples(log, t, rec.q[lo:hi], rod, flower, normal)
 
     # ------------------------------------------------------------------ follow
     def follow(
@@ -414,9 +464,9 @@ class Simulation:
         Ends with status ``done`` (last waypoint reached), ``goal`` (the grasp point entered the goal region
         with the branch held: the arm stops there), ``force`` (``force_stop`` fired), ``slip`` (grasp force
         above ``branch.slip_force_n``; ``branch.slip_record_s`` more is simulated with the arm still, to
-        record the force drop), ``timeout`` (``time_limit_s`` of simulated time in this call, or a waypoint time-out), ``stuck`` (no
-        progress towards a waypoint for ``servo.stuck_time_s``) or ``error`` (MuJoCo warning; the reason
-        names it).
+        record the force drop), ``timeout`` (``time_limit_s`` of simulated time in this call, or a waypoint
+        time-out), ``stuck`` (no progress towards a waypoint for ``servo.stuck_time_s``) or ``error``
+        (MuJoCo warning; the reason names it).
 
         Args:
             p_grasp_in_base: Grasp-point waypoints (n, 3) [m].
@@ -476,7 +526,7 @@ class _FollowRun:
         self.max_steps = max(1, round(time_limit_s / sim.dt_s))
         rate = self.cfg.sensing.rate_hz
         n_est = min(int(time_limit_s * rate) + 2, 20_000) + int(self.cfg.branch.slip_record_s * rate) + 2
-        self.rec = _Recorder(n_est)
+        self.rec = _Recorder(n_est, sim.scene.geometry.n_vertices if log is not None and sim.viewer else 0)
         self.frames: list[np.ndarray] = []
         self.frame_t: list[float] = []
         self.steps_per_frame = max(1, round(1.0 / (record_qpos_hz * sim.dt_s))) if record_qpos_hz else 0

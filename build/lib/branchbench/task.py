@@ -72,16 +72,6 @@ def tangent_of_shape(
     return np.array([math.cos(theta_tip) * e_r[0], math.cos(theta_tip) * e_r[1], math.sin(theta_tip)])
 
 
-def tip_angle_of_rotation(
-    R_base_tool: np.ndarray, p_grasp_in_base: np.ndarray, base_in_base_m: np.ndarray
-) -> float:
-    """The model's tip angle theta(L) [rad] for a gripper orientation: the grasped tangent (-x_tool),
-    projected on the vertical plane through the base and the grasp point."""
-    t = -np.asarray(R_base_tool)[:, 0]
-    e_r = _radial(p_grasp_in_base, base_in_base_m)
-    return math.atan2(float(t[2]), float(t[:2] @ e_r[:2]))
-
-
 @dataclass(frozen=True)
 class RestBranch:
     """The natural branch of one start: the model's shape with the grasp point there, stress-free."""
@@ -183,7 +173,8 @@ def flower_on_rod(
     quat_tool_xyzw: np.ndarray,
     flower_normal_in_tool: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Flower position (3,) [m] and facing direction (3,) on a simulated rod.
+    """Flower position [m] and facing direction on a simulated rod: (3,) each for one rod (V, 3), or (n, 3)
+    each for n rods (n, V, 3) held with n tool0 orientations (n, 4).
 
     The flower sits at arc length L + ``flower_arc_m`` of the rod (interpolated between vertices). It faces
     ``flower_normal_in_tool`` carried by the gripper, turned by the smallest rotation that takes the
@@ -193,18 +184,25 @@ def flower_on_rod(
     Raises:
         ValueError: the flower lies beyond the rod's free tip.
     """
+    verts = np.asarray(rod_vertices_in_base, dtype=float)
+    one = verts.ndim == 2
+    verts = verts[None] if one else verts
+    quats = np.asarray(quat_tool_xyzw, dtype=float).reshape(-1, 4)
     s_v = geometry.arc_length_m
     s_f = grasp_arc_length_m + flower_arc_m
     if s_f > s_v[-1] + 1e-9:
         raise ValueError(f"flower at arc {s_f:.3f} m beyond the rod's tip at {s_v[-1]:.3f} m")
-    verts = np.asarray(rod_vertices_in_base, dtype=float)
     j = min(max(int(np.searchsorted(s_v, s_f)) - 1, 0), len(s_v) - 2)
     w = (s_f - s_v[j]) / (s_v[j + 1] - s_v[j])
-    p = (1.0 - w) * verts[j] + w * verts[j + 1]
-    tangent = _unit(verts[j + 1] - verts[j])
-    R = quat_xyzw_to_matrix(np.asarray(quat_tool_xyzw, dtype=float))
-    n = _rotation_between(-R[:, 0], tangent) @ R @ _unit(np.asarray(flower_normal_in_tool, dtype=float))
-    return p, n
+    p = (1.0 - w) * verts[:, j] + w * verts[:, j + 1]  # (n, 3)
+    edge = verts[:, j + 1] - verts[:, j]
+    tangent = edge / np.linalg.norm(edge, axis=1, keepdims=True)
+    n_tool = _unit(np.asarray(flower_normal_in_tool, dtype=float))
+    normals = np.empty_like(p)
+    for k, (q, t) in enumerate(zip(quats, tangent, strict=True)):
+        R = quat_xyzw_to_matrix(q)
+        normals[k] = _rotation_between(-R[:, 0], t) @ R @ n_tool
+    return (p[0], normals[0]) if one else (p, normals)
 
 
 def flower_camera_angle_rad(

@@ -123,6 +123,48 @@ class TrialResult:
         return asdict(self)
 
 
+def unstarted_result(cfg: ExperimentConfig, spec: TrialSpec, outcome: str, reason: str) -> TrialResult:
+    """The row of a trial that could not start (its task has no natural pose or no plan)."""
+    start = np.array(cfg.campaign.starts_m[spec.start - 1], dtype=float)
+    goal = np.array(cfg.campaign.goal_m, dtype=float)
+    d = float(np.linalg.norm(start - goal))
+    nan = math.nan
+    return TrialResult(
+        variant=spec.variant,
+        start=spec.start,
+        trial=spec.trial,
+        seed=spec.seed,
+        start_x=float(start[0]),
+        start_y=float(start[1]),
+        start_z=float(start[2]),
+        success=False,
+        outcome=outcome,
+        reason=reason,
+        goal_offset_m=d,
+        min_goal_distance_m=d,
+        euclidean_distance_m=d,
+        path_length_m=0.0,
+        trial_time_s=0.0,
+        motion_time_s=0.0,
+        planning_time_s=0.0,
+        compute_time_s=0.0,
+        replans=0,
+        short_replans=0,
+        median_replan_move_m=nan,
+        retreats=0,
+        peak_fx_n=0.0,
+        peak_fy_n=0.0,
+        peak_fz_n=0.0,
+        peak_force_norm_n=0.0,
+        peak_torque_norm_nm=0.0,
+        time_above_threshold_s=0.0,
+        start_grasp_force_n=nan,
+        flower_camera_angle_deg=nan,
+        slip=False,
+        youngs_modulus_pa=float(cfg.branch.youngs_modulus_pa),
+    )
+
+
 @dataclass
 class _Totals:
     """Running totals over the follow() calls of one trial."""
@@ -280,6 +322,7 @@ class _TrialRun:
         state = self.sim.reset_to_start(start, self.start_task.rest.quat_start_xyzw, rng=self.sensor_rng)
         self.t0, self.start_force = state.t_s, state.grasp_force_true_n
         if self.log is not None:
+            self.sim.start_log(self.log)
             self.log.write_event(self.t0, "settled")
         if first_waypoints is not None:
             p_way, q_way = first_waypoints

@@ -23,6 +23,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from branchbench.atomic import atomic_path, check_output_path
 from branchbench.errors import BranchbenchError, InputFileError
 
 HEADLESS_BACKENDS = ("egl", "osmesa")
@@ -186,21 +187,54 @@ def frame_indices(t_s: np.ndarray, fps: float, speed: float = 1.0) -> np.ndarray
     return np.clip(np.searchsorted(t, times + 1e-12, side="right") - 1, 0, t.size - 1)
 
 
-def _writer_for(path: Path, fps: float) -> Any:
+FFMPEG_SUFFIXES = (".mp4", ".m4v", ".mov", ".mkv", ".webm")
+"""Video containers written through imageio-ffmpeg; ``.gif`` is written with Pillow."""
+
+
+def check_video_format(path: str | Path) -> Path:
+    """Check a video file name's format: ``.gif``, or an MP4-like suffix with its encoder installed.
+
+    Raises:
+        InputFileError: unknown suffix.
+        BranchbenchError: an MP4-like format without imageio-ffmpeg (says what to install).
+    """
+    path = Path(path)
     suffix = path.suffix.lower()
-    if suffix == ".gif":
-        return _GifWriter(path, fps)
-    if suffix in (".mp4", ".m4v", ".mov", ".mkv", ".webm"):
+    if suffix != ".gif" and suffix not in FFMPEG_SUFFIXES:
+        raise InputFileError(f"{path}: unknown video format {suffix or '(none)'!r} (use .gif or .mp4)")
+    if suffix in FFMPEG_SUFFIXES:
         try:
-            import imageio.v2 as iio2
             import imageio_ffmpeg  # noqa: F401  (the encoder imageio's ffmpeg plugin needs)
         except ImportError:
             raise BranchbenchError(
                 f"{path}: writing {suffix} needs an ffmpeg encoder: pip install imageio-ffmpeg "
                 "(or give a .gif file name)"
             ) from None
-        return iio2.get_writer(str(path), fps=fps, macro_block_size=16)
-    raise InputFileError(f"{path}: unknown video format {suffix or '(none)'!r} (use .gif or .mp4)")
+    return path
+
+
+def check_video_path(path: str | Path) -> Path:
+    """Check a video output before anything is simulated or rendered: its format (as
+    :func:`check_video_format`), an existing directory, and nothing but a regular file at ``path``.
+
+    Raises:
+        InputFileError: unknown suffix or missing directory.
+        BranchbenchError: an MP4-like format without imageio-ffmpeg.
+        OutputPathError: a directory, device, FIFO or link at ``path``.
+    """
+    path = check_video_format(path)
+    if not path.parent.is_dir():
+        raise InputFileError(f"{path}: directory does not exist")
+    return check_output_path(path)
+
+
+def _writer_for(path: Path, tmp: Path, fps: float) -> Any:
+    """A frame writer for ``path``'s format that writes ``tmp`` (moved over ``path`` when complete)."""
+    if path.suffix.lower() == ".gif":
+        return _GifWriter(tmp, fps)
+    import imageio.v2 as iio2
+
+    return iio2.get_writer(str(tmp), fps=fps, macro_block_size=16)
 
 
 class _GifWriter:
@@ -221,7 +255,13 @@ class _GifWriter:
             return
         first, *rest = self.frames
         first.save(
-            self.path, save_all=True, append_images=rest, duration=self.duration_ms, loop=0, optimize=False
+            self.path,
+            format="GIF",
+            save_all=True,
+            append_images=rest,
+            duration=self.duration_ms,
+            loop=0,
+            optimize=False,
         )
 
 
@@ -266,11 +306,9 @@ def render_video(
         InputFileError: unknown video suffix or unwritable directory.
         ValueError: frames of the wrong shape.
     """
-    path = Path(path)
+    path = check_video_path(path)
     if fps <= 0 or width <= 0 or height <= 0 or speed <= 0:
         raise ValueError("fps, width, height and speed must be positive")
-    if not path.parent.is_dir():
-        raise InputFileError(f"{path}: directory does not exist")
     is_qpos = isinstance(frames, np.ndarray)
     if is_qpos:
         qpos = np.asarray(frames, dtype=float)
@@ -285,16 +323,32 @@ def render_video(
     if t_s is not None and len(t_s) != n:
         raise ValueError(f"t_s has {len(t_s)} times for {n} frames")
 
-    writer = _writer_for(path, fps)
     _ensure_offscreen_size(model, width, height)
     renderer, _backend = make_renderer(model, width, height)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        _render_frames(model, renderer, _writer_for(path, tmp, fps), frames, order, camera, markers_m)
+    return path
+
+
+def _render_frames(
+    model: mujoco.MjModel,
+    renderer: mujoco.Renderer,
+    writer: Any,
+    frames: np.ndarray | Sequence[mujoco.MjData],
+    order: np.ndarray,
+    camera: str | int | mujoco.MjvCamera | None,
+    markers_m: np.ndarray | None,
+) -> None:
+    """Draw the snapshots ``frames[order]`` into ``writer``; closes the renderer and the writer."""
+    is_qpos = isinstance(frames, np.ndarray)
+    qpos = np.asarray(frames, dtype=float) if is_qpos else None
     skeleton = _skeleton_pairs(model)
     marks = np.zeros((0, 3)) if markers_m is None else np.asarray(markers_m, dtype=float).reshape(-1, 3)
     scratch = mujoco.MjData(model) if is_qpos else None
     cam: Any = camera
     try:
         for i in order:
-            if scratch is not None:
+            if scratch is not None and qpos is not None:
                 scratch.qpos[:] = qpos[i]
                 # Positions only: kinematics, flex vertices, camera and lights; no dynamics needed to draw.
                 mujoco.mj_fwdPosition(model, scratch)
@@ -309,4 +363,3 @@ def render_video(
     finally:
         renderer.close()
         writer.close()
-    return path
