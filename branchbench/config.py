@@ -346,6 +346,46 @@ class SensingConfig(_Section):
     )
 
 
+class PredictiveConfig(_Section):
+    """The ``predictive`` planner (beyond the paper): predicted wrist force, EI learned from the wrist."""
+
+    margin_n: float = Field(
+        5.0, ge=0, description="Nodes and edges keep the predicted force level this far under the bound [N]."
+    )
+    prior_uncertainty: float = Field(
+        0.5,
+        gt=0,
+        le=10,
+        description="Uncertainty of the config's EI before any measurement: one standard deviation, as a "
+        "fraction of EI (0.5: +-50 %).",
+    )
+    ucb_sigmas: float = Field(
+        2.0, ge=0, le=10, description="The planner assumes EI = mean + this many standard deviations [-]."
+    )
+    force_sigma_n: float = Field(
+        0.3, gt=0, description="Absolute error of one force observation (the filtered sensor noise) [N]."
+    )
+    force_sigma_rel: float = Field(
+        0.05,
+        ge=0,
+        le=1,
+        description="Relative error of one force observation: what separates the planar model from the "
+        "branch, as a fraction of the force [-].",
+    )
+    observation_spacing_m: float = Field(
+        0.005,
+        gt=0,
+        description="Travel that makes one independent force observation: the model's error is smooth along a "
+        "path, so information grows with distance, not with the sample rate [m].",
+    )
+    learn_replan_m: float = Field(
+        0.05,
+        gt=0,
+        description="When the first plan could only be made with the estimate's mean (the upper bound left "
+        "no feasible goal pose), replan after this much travel, with what the wrist has taught [m].",
+    )
+
+
 class TaskConfig(_Section):
     """The paper's task: turn a flower on the branch towards a camera on another arm (section V-A)."""
 
@@ -445,6 +485,7 @@ class ExperimentConfig(_Section):
     planner: PlannerConfig = PlannerConfig()
     servo: ServoConfig = ServoConfig()
     sensing: SensingConfig = SensingConfig()
+    predictive: PredictiveConfig = PredictiveConfig()
     task: TaskConfig = TaskConfig()
     campaign: CampaignConfig = CampaignConfig()
 

@@ -502,6 +502,10 @@ class BranchModel:
             k += 1
         return shapes
 
+    def tip_angles_rad(self, reduced_coeffs: np.ndarray) -> np.ndarray:
+        """Tip angles theta(L) [rad] of shapes from their reduced coefficients (..., m); NaN stays NaN."""
+        return math.pi / 2 + np.asarray(reduced_coeffs, dtype=float) @ self._B_one[0]
+
     def tip_angle_rad(self, coeffs: np.ndarray) -> float:
         """Tip angle theta(L) [rad] of a shape from its full coefficients (:attr:`BranchShape.coeffs`)."""
         return math.pi / 2 + float(self._B_one[0] @ self.reduced(coeffs))

@@ -51,16 +51,27 @@ def grasp_rotation(tangent_in_base: np.ndarray, p_grasp_in_base: np.ndarray) -> 
     Convention (module docstring): x_tool = -tangent; z_tool = the horizontal direction from the robot base
     to the grasp point, made perpendicular to the tangent; y_tool = z_tool x x_tool.
     """
-    t = _unit(np.asarray(tangent_in_base, dtype=float))
-    hint = np.array([p_grasp_in_base[0], p_grasp_in_base[1], 0.0])
-    if np.linalg.norm(hint) < 1e-9:
-        hint = np.array([1.0, 0.0, 0.0])
-    z = hint - (hint @ t) * t
-    if np.linalg.norm(z) < 1e-6:  # tangent horizontal along the hint: approach from above instead
-        z = np.array([0.0, 0.0, -1.0]) - t[2] * t
-    z = _unit(z)
+    t = np.asarray(tangent_in_base, dtype=float).reshape(1, 3)
+    return grasp_rotations(t, np.asarray(p_grasp_in_base, dtype=float).reshape(1, 3))[0]
+
+
+def grasp_rotations(tangent_in_base: np.ndarray, p_grasp_in_base: np.ndarray) -> np.ndarray:
+    """:func:`grasp_rotation` for n tangents (n, 3) at n grasp points (n, 3): (n, 3, 3).
+
+    A tangent along the approach hint (a horizontal branch pointing away from the robot) is approached
+    from above instead.
+    """
+    t = np.asarray(tangent_in_base, dtype=float)
+    t = t / np.linalg.norm(t, axis=1, keepdims=True)
+    p = np.asarray(p_grasp_in_base, dtype=float)
+    hint = np.column_stack([p[:, 0], p[:, 1], np.zeros(len(t))])
+    hint[np.linalg.norm(hint, axis=1) < 1e-9] = (1.0, 0.0, 0.0)
+    z = hint - np.einsum("ij,ij->i", hint, t)[:, None] * t
+    flat = np.linalg.norm(z, axis=1) < 1e-6
+    z[flat] = np.array([0.0, 0.0, -1.0]) - t[flat, 2:3] * t[flat]
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
     x = -t
-    return np.column_stack([x, np.cross(z, x), z])
+    return np.stack([x, np.cross(z, x), z], axis=2)
 
 
 def tangent_of_shape(

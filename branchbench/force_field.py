@@ -1,0 +1,104 @@
+"""The predicted wrist force over the workspace, for a gripper that turns with the branch (beyond the paper).
+
+A :class:`ForceField` reads the rest-aware dense map of one start's branch (the minimum-energy shapes of
+that branch, in the vertical plane through its base and the grasp point) and answers, for many grasp points
+at once and in microseconds each:
+
+* the branch's **natural gripper orientation** there: the grasp frame of the moment-free shape's tangent
+  (:func:`branchbench.task.grasp_rotations`), which the ``predictive`` planner gives its waypoints so that the
+  clamped gripper adds no moment to the branch;
+* the **predicted sensor reading per unit EI** held that way: the map's tip force per EI (dU/dp, the force
+  the gripper applies, which the sensor reads) rotated into that orientation's sensor frame;
+* its **level** under the bound's test (max |F_i| per axis, or |F|).
+
+Holding the natural orientation, the clamped grasp's tip angle *is* the moment-free one, so the map's
+free-tip force is the tip-angle-constrained force of that orientation. Interpolation is bilinear in
+(r/L, z/L) on the dense map's grid (71 x 141 nodes: about 1.4 cm on a 2 m branch); a cell with an unsolved
+corner predicts NaN, which callers treat as out of bounds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from branchbench.force_stop import force_level
+from branchbench.model import BranchModel
+from branchbench.safety_map import DenseMap
+from branchbench.task import grasp_rotations
+
+
+@dataclass(frozen=True)
+class FieldPrediction:
+    """Predictions at n grasp points; forces per unit EI [1/m^2] (times EI [N m^2]: newtons)."""
+
+    force_in_sensor_over_EI: np.ndarray  # (n, 3); NaN where the map has no solution
+    R_base_tool: np.ndarray  # (n, 3, 3) natural gripper orientation
+    level_over_EI: np.ndarray  # (n,) the bound's test quantity per EI; NaN where unknown
+
+    def __post_init__(self) -> None:
+        for v in self.__dict__.values():
+            v.setflags(write=False)
+
+
+class ForceField:
+    """Natural orientation and predicted wrist force of one branch, from its dense map.
+
+    Args:
+        dense: The dense map of the branch's rest shape (``load_or_build_dense_map(..., rest=...)``).
+        model: The model that built it (for the tip angles of the stored shapes).
+        base_in_base_m: (3,) the clamped base [m].
+        length_m: Arc length L [m].
+        threshold_mode: "per_axis" or "norm": how :attr:`FieldPrediction.level_over_EI` is taken.
+    """
+
+    def __init__(
+        self,
+        dense: DenseMap,
+        model: BranchModel,
+        base_in_base_m: np.ndarray,
+        length_m: float,
+        threshold_mode: str,
+    ) -> None:
+        self.base = np.asarray(base_in_base_m, dtype=float).reshape(3)
+        self.length_m = float(length_m)
+        self.mode = threshold_mode
+        force_level(np.zeros(3), threshold_mode)  # validates the mode once
+        nr, nz = dense.zones.shape
+        self._n = (nr - 1, nz - 1)
+        self._force = np.asarray(dense.force_hat, dtype=float)  # (nr, nz, 2) [-]
+        self._theta = model.tip_angles_rad(np.asarray(dense.coeffs, dtype=float))  # (nr, nz) [rad]
+
+    def predict(self, points_in_base: np.ndarray) -> FieldPrediction:
+        """Natural orientation, sensor-frame force per EI and its level at grasp points (n, 3) [m]."""
+        p = np.asarray(points_in_base, dtype=float).reshape(-1, 3)
+        d = p - self.base
+        r = np.hypot(d[:, 0], d[:, 1])
+        e_r = np.where(r[:, None] > 1e-12, d[:, :2] / np.maximum(r, 1e-12)[:, None], [1.0, 0.0])
+        L = self.length_m
+        rh, zh = r / L, d[:, 2] / L
+        f_hat, theta = self._interpolate(rh, zh)
+        outside = rh * rh + zh * zh > 1.0
+        f_hat[outside] = np.nan
+        theta[outside] = np.nan
+        f_base = np.column_stack([f_hat[:, :1] * e_r, f_hat[:, 1]]) / (L * L)  # (n, 3) [1/m^2]
+        tangent = np.column_stack([np.cos(theta)[:, None] * e_r, np.sin(theta)])
+        R = grasp_rotations(tangent, p)
+        f_sensor = np.einsum("nji,nj->ni", R, f_base)  # R^T f
+        level = np.abs(f_sensor).max(axis=1) if self.mode == "per_axis" else np.linalg.norm(f_sensor, axis=1)
+        return FieldPrediction(f_sensor, R, level)
+
+    def _interpolate(self, rh: np.ndarray, zh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        nr1, nz1 = self._n
+        fr = np.clip(rh, 0.0, 1.0) * nr1
+        fz = np.clip((zh + 1.0) * 0.5, 0.0, 1.0) * nz1
+        i0 = np.minimum(np.floor(fr).astype(int), nr1 - 1)
+        j0 = np.minimum(np.floor(fz).astype(int), nz1 - 1)
+        tr, tz = fr - i0, fz - j0
+        w = ((1 - tr) * (1 - tz), tr * (1 - tz), (1 - tr) * tz, tr * tz)
+        corners = ((i0, j0), (i0 + 1, j0), (i0, j0 + 1), (i0 + 1, j0 + 1))
+        F, T = self._force, self._theta
+        f = sum(wk[:, None] * F[i, j] for wk, (i, j) in zip(w, corners, strict=True))
+        theta = sum(wk * T[i, j] for wk, (i, j) in zip(w, corners, strict=True))
+        return np.asarray(f, dtype=float), np.asarray(theta, dtype=float)
