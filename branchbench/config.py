@@ -375,8 +375,8 @@ class PredictiveConfig(_Section):
     observation_spacing_m: float = Field(
         0.005,
         gt=0,
-        description="Travel that makes one independent force observation: the model's error is smooth along a "
-        "path, so information grows with distance, not with the sample rate [m].",
+        description="Travel that makes one independent force observation: the model's error is smooth "
+        "along a path, so information grows with distance, not with the sample rate [m].",
     )
     learn_replan_m: float = Field(
         0.05,

@@ -1,11 +1,11 @@
 """Online estimate of the branch's bending stiffness EI from the wrist (beyond the paper).
 
 The geometric model predicts the wrist force per unit EI for every grasp pose
-(:mod:`branchbench.force_model`), and the force of an elastic branch is linear in EI, so each measured force f_k against its prediction g_k
-(both (3,) in the sensor frame) is one observation of ``f_k = EI g_k + e_k``. The estimate is the Bayesian
-weighted least-squares one with a Gaussian prior:
+(:mod:`branchbench.force_model`), and the force of an elastic branch is linear in EI, so each measured force
+f_k against its prediction g_k (both (3,) in the sensor frame) is one observation of ``f_k = EI g_k + e_k``.
+The estimate is the Bayesian weighted least-squares one with a Gaussian prior:
 
-    prior   EI ~ N(EI_0, (u EI_0)^2)               (u = ``predictive.prior_uncertainty``: one standard deviation)
+    prior   EI ~ N(EI_0, (u EI_0)^2)      (u = ``predictive.prior_uncertainty``: one standard deviation)
     error   e_k ~ N(0, sigma_k^2 I),  sigma_k = sigma_abs + sigma_rel |f_k|
     posterior precision  P = 1 / s_0^2 + sum |g_k|^2 / sigma_k^2
     posterior mean       EI = (EI_0 / s_0^2 + sum g_k . f_k / sigma_k^2) / P,   std 1 / sqrt(P)
