@@ -289,6 +289,27 @@ def confirm(cfg: ExperimentConfig, plan_seed: int, plans: int) -> list[dict[str,
     return rows
 
 
+def zones_vs_force(cfg: ExperimentConfig) -> dict[str, dict[str, float]]:
+    """The paper's zones against the model's force over its dense map (the straight-rest model, this
+    branch's L and EI): the median and quartiles of |F| per zone [N]. Zones sort the shape, not the force."""
+    from branchbench.safety_map import Zone, load_or_build_dense_map
+
+    dense = load_or_build_dense_map(BranchModel(cfg.model))
+    L, EI = cfg.branch.grasp_arc_length_m, cfg.branch.bending_stiffness_n_m2
+    f = np.linalg.norm(np.asarray(dense.force_hat), axis=2) * EI / L**2
+    out = {}
+    for zone in (Zone.SAFE, Zone.CAUTION):
+        v = f[(np.asarray(dense.zones) == int(zone)) & np.isfinite(f)]
+        q1, q2, q3 = np.quantile(v, [0.25, 0.5, 0.75])
+        out[zone.name.lower()] = {
+            "nodes": int(v.size),
+            "median_n": float(q2),
+            "q25_n": float(q1),
+            "q75_n": float(q3),
+        }
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/paper.toml")
@@ -306,9 +327,12 @@ def main() -> None:
     cfg = load_config(args.config)
     if args.confirm:
         rows = confirm(cfg, args.plan_seed, max(args.plans, 1))
+        zones = zones_vs_force(cfg)
+        print("zones against force (dense map, straight-rest model):", zones)
         if args.out:
             args.out.mkdir(parents=True, exist_ok=True)
-            (args.out / "confirm.json").write_text(json.dumps(rows, indent=1))
+            record = {"config": str(args.config), "plan_seed": args.plan_seed, "starts": rows, "zones": zones}
+            (args.out / "confirm.json").write_text(json.dumps(record, indent=1) + "\n")
         return
     grid = {k: [float(v) for v in getattr(args, k).split(",")] for k in ("x", "y", "z", "L")}
     placements = search(cfg, grid, args.max_extension)
