@@ -12,11 +12,13 @@ from typer.testing import CliRunner
 
 from branchbench.cli import app
 from branchbench.config import ExperimentConfig, load_config, with_overrides
+from branchbench.cost_terms import FailedPathPenalty
 from branchbench.errors import NoPlanError
 from branchbench.orientation import quat_angle_rad
 from branchbench.plan_file import PlanFile, dumps_plan, load_plan
-from branchbench.planner import RISKY, SAFE, Plan, Planner, edge_check_points
-from branchbench.safety_map import SafetyMap, Zone, load_or_build_safety_map
+from branchbench.planner import Plan, Planner, edge_check_points
+from branchbench.safety_map import SafetyMap, load_or_build_safety_map
+from branchbench.zones import Zone
 
 SEEDS = range(6)
 
@@ -169,13 +171,11 @@ def test_penalised_replan_keeps_away_from_failed_path(
 
 
 def test_penalties_of_failed_paths_add_up(cfg: ExperimentConfig, smap: SafetyMap) -> None:
-    from branchbench.planner import _Penalty
-
     z1 = np.array([[0.5, 0.0, 0.5], [0.6, 0.0, 0.5]])
     z2 = np.array([[0.5, 0.05, 0.5]])
     eps, r = cfg.planner.penalty_epsilon_m, cfg.planner.penalty_radius_m
     q = (0.5, 0.02, 0.5)
-    one, both = _Penalty([z1], r, eps), _Penalty([z1, z2], r, eps)
+    one, both = FailedPathPenalty([z1], r, eps), FailedPathPenalty([z1, z2], r, eps)
     # Eq. 8: 1 / (min distance + eps); distances 0.02 m and 0.03 m. Exact up to float rounding (1e-9).
     assert one(*q) == pytest.approx(1 / (0.02 + eps), rel=1e-9)
     assert both(*q) == pytest.approx(1 / (0.02 + eps) + 1 / (0.03 + eps), rel=1e-9)
@@ -194,7 +194,7 @@ def test_unreachable_goal_fails_fast(cfg: ExperimentConfig, smap: SafetyMap) -> 
     # branch must bow up above the grasp point (caution); the safe band starts ~0.3 m higher.
     base = np.array(cfg.scene.branch_base_in_base_m)
     goal = base + np.array([0.45, 0.0, 0.35])
-    assert smap.zone_code(goal) != SAFE
+    assert smap.zone_code(goal) != Zone.SAFE
     infeasible = Planner.from_config(cfg, smap, goal_in_base=goal)
     with pytest.raises(NoPlanError, match="no point of the goal region is feasible"):
         infeasible.plan(start, _quat(cfg), np.random.default_rng(0))
@@ -239,7 +239,7 @@ def test_leaves_a_caution_start_downhill(
         plan = planner.plan(start, _quat(cfg), np.random.default_rng(seed))
         pts = _check_points(plan, cfg)
         zones, _ = smap.zone_of(pts)
-        assert not np.any(zones == RISKY)  # never enters a risky zone
+        assert not np.any(zones == Zone.RISKY)  # never enters a risky zone
         # Along the path, every tree vertex is strictly nearer the safe zone than its parent until safe.
         m = planner.exit_measure(plan.path_nodes_in_base)
         unsafe = m > 0
@@ -255,10 +255,10 @@ def test_leaves_a_risky_start(cfg: ExperimentConfig, smap: SafetyMap, planners: 
     base = np.array(cfg.scene.branch_base_in_base_m)
     s1 = np.array(cfg.campaign.starts_m[0])
     start = base + (s1 - base) * 1.02 / np.linalg.norm(s1 - base)  # 2% beyond reach: RISKY
-    assert smap.zone_code(start) == RISKY
+    assert smap.zone_code(start) == Zone.RISKY
     plan = planners["informed"].plan(start, _quat(cfg), np.random.default_rng(0))
     zones, _ = smap.zone_of(plan.path_nodes_in_base)
-    assert zones[0] == RISKY and np.all(zones[1:] != RISKY)  # only the start itself is risky
+    assert zones[0] == Zone.RISKY and np.all(zones[1:] != Zone.RISKY)  # only the start itself is risky
     # Baseline from outside the box: it walks into the box and stays there.
     outside = planners["baseline"].plan([0.1, 0.0, 0.5], _quat(cfg), np.random.default_rng(0))
     lo = np.array(cfg.planner.workspace_min_m)
@@ -369,15 +369,15 @@ def test_plans_finish_at_the_goal_centre_when_feasible(cfg: ExperimentConfig, sm
 def test_penalised_cost_is_length_plus_node_penalties(cfg: ExperimentConfig, smap: SafetyMap) -> None:
     """Eq. 8: a node's cost is its path length plus its own penalty, kept through every rewire; so a
     replan's cost equals its tree-path length plus the penalties of its nodes (root excluded)."""
-    from branchbench.planner import _Penalty
-
     planner = Planner.from_config(cfg, smap, variant="force-aware")
     q = _quat(cfg)
     for seed in range(5):
         failed = planner.plan(cfg.campaign.starts_m[0], q, np.random.default_rng(100 + seed))
         state = SimpleNamespace(p_grasp_in_base=np.array(cfg.campaign.starts_m[0]), quat_xyzw=q)
         replan = planner.replan(state, [failed.p_grasp_in_base], np.random.default_rng(seed))
-        pen = _Penalty([failed.p_grasp_in_base], cfg.planner.penalty_radius_m, cfg.planner.penalty_epsilon_m)
+        pen = FailedPathPenalty(
+            [failed.p_grasp_in_base], cfg.planner.penalty_radius_m, cfg.planner.penalty_epsilon_m
+        )
         nodes = replan.path_nodes_in_base  # replans end at a tree node (no goal-centre segment)
         length = float(np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum())
         penalties = sum(pen(*p) for p in nodes[1:])
