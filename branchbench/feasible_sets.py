@@ -322,9 +322,8 @@ class GrowthRule(Protocol):
         """(k,) whether the edges from tree node ``new`` to tree nodes ``targets`` (k,) are valid."""
         ...
 
-    def added(self, tree: Tree, i: int) -> None:
-        """Node ``i`` joined the tree (a rule may keep per-node state)."""
-        ...
+    #: ``added(tree, i)``: node ``i`` joined the tree; a rule that keeps per-node state sets it, else None.
+    added: Callable[[Tree, int], None] | None
 
 
 class StayInside:
@@ -335,15 +334,13 @@ class StayInside:
         self.edges = edges
         self.checks_edges = not feasible.convex
         self.node_ok = feasible.contains  # bound once: the loop calls it every iteration
+        self.added: Callable[[Tree, int], None] | None = None  # no per-node state
 
     def parent_edges_ok(self, tree: Tree, parents: np.ndarray, x: float, y: float, z: float) -> np.ndarray:
         return self.feasible.edges_inside(self.edges.interior(tree.xyz[parents], np.array([[x, y, z]])))
 
     def rewire_edges_ok(self, tree: Tree, new: int, targets: np.ndarray) -> np.ndarray:
         return self.feasible.edges_inside(self.edges.interior(tree.xyz[new : new + 1], tree.xyz[targets]))
-
-    def added(self, tree: Tree, i: int) -> None:
-        pass
 
 
 class DownhillExit:
@@ -367,6 +364,7 @@ class DownhillExit:
         start = np.asarray(start, dtype=float).reshape(1, 3)
         self.start_risky = zones is not None and int(zones(start)[0]) == Zone.RISKY
         self.measure = [float(feasible.distance(start)[0])]  # m of each tree node [m]
+        self.added: Callable[[Tree, int], None] | None = self._added
 
     def node_ok(self, x: float, y: float, z: float) -> bool:
         if self.zones is None:
@@ -389,7 +387,7 @@ class DownhillExit:
         src = np.repeat(b, k, axis=0)
         return self._edges_ok(src, tree.xyz[targets], m_src, np.zeros(k, dtype=bool))  # new is never risky
 
-    def added(self, tree: Tree, i: int) -> None:
+    def _added(self, tree: Tree, i: int) -> None:
         self.measure.append(float(self.feasible.distance(tree.xyz[i : i + 1])[0]))
 
     def _edges_ok(

@@ -17,8 +17,9 @@ for bit, unless a wall-time budget cuts the search.
 from __future__ import annotations
 
 import math
+import operator
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,20 +60,28 @@ class Termination:
     refine_iterations: int = 0
     refine_time_s: float = 0.0
 
-    def done(self, it: int, first_it: int, first_t: float, t0: float) -> bool:
-        """Whether to stop before iteration ``it + 1`` (first solution at ``first_it``, -1 if none, at
-        ``first_t`` s after the start ``t0``)."""
-        if it >= self.max_iterations:
-            return True
-        if first_it < 0:
-            return self.max_time_s is not None and time.perf_counter() - t0 >= self.max_time_s
-        timed = self.max_time_s is not None or self.refine_time_s > 0.0
-        now = time.perf_counter() if timed else 0.0
-        if self.max_time_s is not None and now - t0 >= self.max_time_s:
-            return True
-        return it - first_it >= self.refine_iterations and (
-            not self.refine_time_s or now - first_t - t0 >= self.refine_time_s
-        )
+    def checker(self, t0: float) -> Callable[[int, int, float], bool]:
+        """``done(it, first_it, first_t)``: stop before iteration ``it + 1``? (first solution at ``first_it``,
+        -1 if none, ``first_t`` s after ``t0``, the ``time.perf_counter()`` at which the search started).
+
+        A closure, as it runs every iteration; without a time budget it reads no clock.
+        """
+        max_it, max_time = self.max_iterations, self.max_time_s
+        refine_it, refine_time = self.refine_iterations, self.refine_time_s
+        timed = max_time is not None or refine_time > 0.0
+        clock = time.perf_counter
+
+        def done(it: int, first_it: int, first_t: float) -> bool:
+            if it >= max_it:
+                return True
+            if first_it < 0:
+                return max_time is not None and clock() - t0 >= max_time
+            now = clock() if timed else 0.0
+            if max_time is not None and now - t0 >= max_time:
+                return True
+            return it - first_it >= refine_it and (not refine_time or now - first_t - t0 >= refine_time)
+
+        return done
 
 
 @dataclass(frozen=True)
@@ -128,14 +137,14 @@ def rrt_star(
     node_ok, checks_edges, added = rule.node_ok, rule.checks_edges, rule.added
     node_cost = objective.node_cost if objective.node_terms else None
     edge_cost = objective.edge_cost if objective.edge_terms else None
-    in_goal, done = goal.contains, stop.done
-    sqrt, step2 = math.sqrt, step_m * step_m
+    in_goal, done = goal.contains, stop.checker(t0)
+    sqrt, plus, cost_of, step2 = math.sqrt, operator.add, cost.__getitem__, step_m * step_m
     it, first_it, first_t = 0, -1, math.nan
     best, best_node = math.inf, -1
     goal_nodes: list[int] = []
     history: list[tuple[int, float]] = []
 
-    while not done(it, first_it, first_t, t0):  # 2: for i = 1 to N (or the time budget)
+    while not done(it, first_it, first_t):  # 2: for i = 1 to N (or the time budget)
         it += 1
         qx, qy, qz = next(samples)  # 3: sample q_rand obeying the branch constraints
         i_near, d2 = nearest(qx, qy, qz)  # 4: q_near, the nearest node
@@ -157,7 +166,7 @@ def rrt_star(
         if edge_cost is not None:
             extra = edge_cost(tree.xyz[near_idx], np.array([[qx, qy, qz]])).tolist()
             near_d = [d + e for d, e in zip(near_d, extra, strict=True)]
-        via = [cost[j] + dj for j, dj in zip(near_idx, near_d, strict=True)]
+        via = list(map(plus, map(cost_of, near_idx), near_d))  # cost(q_j) + c(q_j, q_new)
         if checks_edges:
             order = sorted(range(len(via)), key=via.__getitem__)
             ok = rule.parent_edges_ok(tree, np.array([near_idx[o] for o in order]), qx, qy, qz)
@@ -173,7 +182,8 @@ def rrt_star(
         c_new = via[k] + own_new
         new = add(qx, qy, qz, i_par, c_new, own_new)
         insert(new)
-        added(tree, new)
+        if added is not None:
+            added(tree, new)
 
         # 10: rewire the neighbours that get cheaper through q_new; each keeps its own cost
         if edge_cost is not None:

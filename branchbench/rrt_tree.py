@@ -15,6 +15,8 @@ replaced when it grows: read it through the tree.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 
@@ -26,6 +28,8 @@ class Tree:
         capacity: Nodes to preallocate; the position array doubles when it is full.
 
     Attributes:
+        add: ``add(x, y, z, parent, cost, own) -> i``: append a node under ``parent`` with cost-to-come
+            ``cost`` (its own cost ``own`` included); returns its index.
         xyz: (capacity, 3) node positions [m]; rows ``[:len(tree)]`` are live.
         xs, ys, zs: The same positions as Python floats.
         cost: Cost-to-come of each node, own cost included [m + cost units].
@@ -45,29 +49,39 @@ class Tree:
         self.own = [0.0]
         self.parent = [-1]
         self.children: list[list[int]] = [[]]
+        self.add = self._adder()
+
+    def _adder(self) -> Callable[[float, float, float, int, float, float], int]:
+        """:attr:`add` as a closure over the storage: the search calls it every iteration, and closure
+        variables are read several times faster than instance attributes."""
+        xs_append, ys_append, zs_append = self.xs.append, self.ys.append, self.zs.append
+        cost_append, own_append, parent_append = self.cost.append, self.own.append, self.parent.append
+        parent, children = self.parent, self.children
+        children_append = children.append
+
+        def add(x: float, y: float, z: float, parent_index: int, cost: float, own: float) -> int:
+            i = len(parent)
+            k = 3 * i
+            if k == len(self._flat):
+                self._grow()
+            flat = self._flat
+            flat[k] = x
+            flat[k + 1] = y
+            flat[k + 2] = z
+            xs_append(x)
+            ys_append(y)
+            zs_append(z)
+            cost_append(cost)
+            own_append(own)
+            parent_append(parent_index)
+            children_append([])
+            children[parent_index].append(i)
+            return i
+
+        return add
 
     def __len__(self) -> int:
         return len(self.parent)
-
-    def add(self, x: float, y: float, z: float, parent: int, cost: float, own: float) -> int:
-        """Append a node under ``parent`` with cost-to-come ``cost`` (``own`` included); return its index."""
-        i = len(self.parent)
-        if 3 * i == len(self._flat):
-            self._grow()
-        k = 3 * i
-        flat = self._flat
-        flat[k] = x
-        flat[k + 1] = y
-        flat[k + 2] = z
-        self.xs.append(x)
-        self.ys.append(y)
-        self.zs.append(z)
-        self.cost.append(cost)
-        self.own.append(own)
-        self.parent.append(parent)
-        self.children.append([])
-        self.children[parent].append(i)
-        return i
 
     def rewire(self, j: int, new_parent: int, cost_j: float) -> None:
         """Make ``new_parent`` the parent of ``j`` if that lowers j's cost to ``cost_j``; propagate the gain.

@@ -10,9 +10,9 @@ Two regimes, both exact:
   back to the scan.
 
 The search asks for the neighbours of the new node right after asking for the sample's nearest node, and the
-new node is the sample itself or the sample moved towards that nearest node by ``shift``. :meth:`near` reuses
-the last :meth:`nearest` query: in a small tree a node within r of the new node is within ``shift + r`` of
-the sample (triangle inequality), so only those few rows of the scan are tested exactly; in a hashed tree the
+new node is the sample itself or the sample moved towards that nearest node by ``shift``. ``near`` reuses
+the last ``nearest`` query: in a small tree a node within r of the new node is within ``shift + r`` of the
+sample (triangle inequality), so only those few rows of the scan are tested exactly; in a hashed tree the
 sample's own neighbours are returned when the new node is the sample.
 
 Distances are squared sums ``dx*dx + dy*dy + dz*dz`` evaluated in that order, as Python floats or by a
@@ -21,6 +21,8 @@ Neighbours come in ascending index order from the scan and in cell order from th
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
@@ -36,121 +38,120 @@ _CELL_OFFSETS = tuple(
     (a * _SHIFT + b) * _SHIFT + c for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
 )
 
+Neighbours = tuple[list[int], list[float]]
+
 
 class SpatialIndex:
-    """Nearest and radius queries over the nodes of ``tree``; call :meth:`insert` after each ``tree.add``.
+    """Nearest and radius queries over the nodes of ``tree``; call :attr:`insert` after each ``tree.add``.
+
+    The three operations are closures over the index's state, built once per search: the search calls them
+    every iteration, and closure variables are read several times faster than instance attributes.
 
     Args:
         tree: The tree whose nodes are indexed (its root is already in).
-        radius_m: The radius r of :meth:`near` and the hash cell size [m].
+        radius_m: The radius r of :attr:`near` and the hash cell size [m].
         origin: A corner of the sampling box (3,) [m]; cell keys are taken relative to it.
+
+    Attributes:
+        nearest: ``nearest(x, y, z) -> (i, d2)``: the node nearest to the point (lowest index on ties in a
+            small tree, first found in a hashed one) and its squared distance [m^2]. Remembers the query.
+        near: ``near(x, y, z, shift_m) -> (indices, squared distances)``: the nodes within r of the new node
+            (x, y, z). ``shift_m`` is None when it is the last ``nearest`` query's point itself, else how far
+            it was moved from there towards that query's nearest node [m]. Never empty: the query's nearest
+            node is always a neighbour (it is within the steer step; only rounding could drop it). The
+            lists must not be modified.
+        insert: ``insert(i)``: index node ``i``, the tree's newest node.
     """
+
+    nearest: Callable[[float, float, float], tuple[int, float]]
+    near: Callable[[float, float, float, float | None], Neighbours]
+    insert: Callable[[int], None]
 
     def __init__(self, tree: Tree, radius_m: float, origin: np.ndarray) -> None:
         self.tree = tree
         self.radius_m = radius_m
-        self._r2 = radius_m * radius_m
-        self._inv_h = 1.0 / radius_m
-        self._ox, self._oy, self._oz = (float(v) for v in origin)
-        self._grid: dict[int, list[int]] = {}
-        self._hashed = False
-        self._q = np.empty(3)
-        self._ones = np.ones(3)
+        r, r2, inv_h = radius_m, radius_m * radius_m, 1.0 / radius_m
+        ox, oy, oz = (float(v) for v in origin)
+        xs, ys, zs = tree.xs, tree.ys, tree.zs  # append-only: the bindings stay valid
+        grid: dict[int, list[int]] = {}
+        grid_get = grid.get
+        q = np.empty(3)
+        ones = np.ones(3)
+        hashed = False
         # The last nearest() query: its scan row (small tree) or hashed neighbours, and its answer.
-        self._row = self._ones
-        self._hash_near: tuple[list[int], list[float]] | None = None
-        self._nearest = (0, 0.0)
+        row = ones
+        hash_near: Neighbours | None = None
+        last_i, last_d2 = 0, 0.0
 
-    def _key(self, x: float, y: float, z: float) -> int:
-        inv_h = self._inv_h
-        return (
-            int((x - self._ox) * inv_h + _OFF) * _SHIFT + int((y - self._oy) * inv_h + _OFF)
-        ) * _SHIFT + int((z - self._oz) * inv_h + _OFF)
+        def key(x: float, y: float, z: float) -> int:
+            return (int((x - ox) * inv_h + _OFF) * _SHIFT + int((y - oy) * inv_h + _OFF)) * _SHIFT + int(
+                (z - oz) * inv_h + _OFF
+            )
 
-    def _within(self, x: float, y: float, z: float) -> tuple[list[int], list[float]]:
-        """Hashed nodes within r of (x, y, z) and their squared distances, in cell order."""
-        k = self._key(x, y, z)
-        grid_get = self._grid.get
-        xs, ys, zs = self.tree.xs, self.tree.ys, self.tree.zs
-        r2 = self._r2
-        idx: list[int] = []
-        dd: list[float] = []
-        for o in _CELL_OFFSETS:
-            cell = grid_get(k + o)
-            if cell:
-                for j in cell:
+        def within(x: float, y: float, z: float) -> Neighbours:
+            """Hashed nodes within r of (x, y, z) and their squared distances, in cell order."""
+            k = key(x, y, z)
+            idx: list[int] = []
+            dd: list[float] = []
+            for o in _CELL_OFFSETS:
+                cell = grid_get(k + o)
+                if cell:
+                    for j in cell:
+                        dx, dy, dz = xs[j] - x, ys[j] - y, zs[j] - z
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 <= r2:
+                            idx.append(j)
+                            dd.append(d2)
+            return idx, dd
+
+        def nearest(x: float, y: float, z: float) -> tuple[int, float]:
+            nonlocal row, hash_near, last_i, last_d2
+            hash_near = None
+            if hashed:
+                idx, dd = within(x, y, z)
+                if idx:
+                    hash_near = idx, dd
+                    m = dd.index(min(dd))
+                    last_i, last_d2 = idx[m], dd[m]
+                    return last_i, last_d2
+            q[0], q[1], q[2] = x, y, z
+            d = tree.xyz[: len(xs)] - q
+            d *= d
+            row = d @ ones  # row sums (x^2 + y^2) + z^2; matmul has the lowest fixed cost here
+            last_i = int(row.argmin())
+            last_d2 = float(row[last_i])
+            return last_i, last_d2
+
+        def near(x: float, y: float, z: float, shift_m: float | None) -> Neighbours:
+            if hashed:
+                if shift_m is None and hash_near is not None:
+                    return hash_near
+                idx, dd = within(x, y, z)
+            else:
+                lim = r if shift_m is None else shift_m + r
+                idx, dd = [], []
+                for j in (row <= lim * lim).nonzero()[0].tolist():
                     dx, dy, dz = xs[j] - x, ys[j] - y, zs[j] - z
                     d2 = dx * dx + dy * dy + dz * dz
                     if d2 <= r2:
                         idx.append(j)
                         dd.append(d2)
-        return idx, dd
+            if not idx:
+                return [last_i], [last_d2]
+            return idx, dd
 
-    def nearest(self, x: float, y: float, z: float) -> tuple[int, float]:
-        """The node nearest to (x, y, z) (lowest index on ties) and its squared distance [m^2]."""
-        self._hash_near = None
-        if self._hashed:
-            idx, dd = self._within(x, y, z)
-            if idx:
-                self._hash_near = idx, dd
-                m = dd.index(min(dd))
-                self._nearest = idx[m], dd[m]
-                return self._nearest
-        q = self._q
-        q[0], q[1], q[2] = x, y, z
-        d = self.tree.xyz[: len(self.tree)] - q
-        np.multiply(d, d, out=d)
-        row = d @ self._ones  # row sums (x^2 + y^2) + z^2; matmul has the lowest fixed cost here
-        i = int(row.argmin())
-        self._row = row
-        self._nearest = i, float(row[i])
-        return self._nearest
+        def insert(i: int) -> None:
+            nonlocal hashed
+            if hashed:
+                k = key(xs[i], ys[i], zs[i])
+                cell = grid_get(k)
+                if cell is None:
+                    grid[k] = [i]
+                else:
+                    cell.append(i)
+            elif i + 1 == SCAN_BELOW:  # from now on queries use the hash: fill it once
+                for j in range(i + 1):
+                    grid.setdefault(key(xs[j], ys[j], zs[j]), []).append(j)
+                hashed = True
 
-    def near(self, x: float, y: float, z: float, shift_m: float | None) -> tuple[list[int], list[float]]:
-        """Nodes within r of the new node (x, y, z) and their squared distances [m^2].
-
-        Args:
-            x, y, z: The new node [m].
-            shift_m: None when it is the last :meth:`nearest` query's point itself, else how far it was
-                moved from there towards that query's nearest node [m].
-
-        Returns:
-            (indices, squared distances), never empty: the query's nearest node is always a neighbour (it is
-            within the steer step of the new node; only rounding could drop it). Do not modify the lists.
-        """
-        if self._hashed:
-            if shift_m is None and self._hash_near is not None:
-                return self._hash_near
-            idx, dd = self._within(x, y, z)
-        else:
-            xs, ys, zs = self.tree.xs, self.tree.ys, self.tree.zs
-            r2 = self._r2
-            lim = self.radius_m if shift_m is None else shift_m + self.radius_m
-            idx, dd = [], []
-            for j in (self._row <= lim * lim).nonzero()[0].tolist():
-                dx, dy, dz = xs[j] - x, ys[j] - y, zs[j] - z
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 <= r2:
-                    idx.append(j)
-                    dd.append(d2)
-        if not idx:
-            i, d2 = self._nearest
-            return [i], [d2]
-        return idx, dd
-
-    def insert(self, i: int) -> None:
-        """Index node ``i``, the tree's newest node."""
-        n = i + 1
-        if self._hashed:
-            tree = self.tree
-            k = self._key(tree.xs[i], tree.ys[i], tree.zs[i])
-            cell = self._grid.get(k)
-            if cell is None:
-                self._grid[k] = [i]
-            else:
-                cell.append(i)
-        elif n == SCAN_BELOW:  # from now on queries use the hash: fill it once
-            tree = self.tree
-            for j in range(n):
-                self._grid.setdefault(self._key(tree.xs[j], tree.ys[j], tree.zs[j]), []).append(j)
-            self._hashed = True
+        self.nearest, self.near, self.insert = nearest, near, insert
