@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import operator
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,7 +101,7 @@ class SearchResult:
 
 def rrt_star(
     start: np.ndarray,
-    samples: Iterator[tuple[float, float, float]],
+    samples: Iterator[Sequence[float]],
     rule: GrowthRule,
     objective: Objective,
     goal: GoalBall,

@@ -27,8 +27,8 @@ def goal_biased_samples(
     goal: np.ndarray,
     goal_bias: float,
     accept: Callable[[np.ndarray], np.ndarray] | None,
-) -> Iterator[tuple[float, float, float]]:
-    """Endless stream of samples (x, y, z) [m] as Python floats.
+) -> Iterator[list[float]]:
+    """Endless stream of samples [x, y, z] [m] as Python floats.
 
     Args:
         rng: The only source of randomness.
@@ -39,18 +39,14 @@ def goal_biased_samples(
             point is feasible.
     """
     span = hi - lo
-    x0, y0, z0 = lo.tolist()
-    wx, wy, wz = span.tolist()
-    g = (float(goal[0]), float(goal[1]), float(goal[2]))
     batch = FIRST_BATCH
     while True:
         u = rng.random((batch, 4))
+        pts = lo + u[:, :3] * span  # (B, 3) [m]
+        coin = u[:, 3]
         if accept is not None:
-            pts = lo + u[:, :3] * span  # (B, 3) [m]
             keep = accept(pts)
-            for (x, y, z), c in zip(pts[keep].tolist(), u[keep, 3].tolist(), strict=True):
-                yield g if c < goal_bias else (x, y, z)
-        else:
-            for a, b, c, coin in u.tolist():
-                yield g if coin < goal_bias else (x0 + a * wx, y0 + b * wy, z0 + c * wz)
+            pts, coin = pts[keep], coin[keep]
+        pts[coin < goal_bias] = goal
+        yield from pts.tolist()
         batch = min(2 * batch, SAMPLE_BATCH)
