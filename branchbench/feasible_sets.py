@@ -96,6 +96,11 @@ class FeasibleSet(ABC):
     def contains_points(self, points: np.ndarray) -> np.ndarray:
         """Whether each of the points (n, 3) [m] is in the set, (n,) bool."""
 
+    def node_test(self) -> Callable[[float, float, float], bool]:
+        """:meth:`contains` as the search calls it, once per iteration: a subclass may return a closure
+        over its constants (closure variables are read faster than attributes). Default: the method."""
+        return self.contains
+
     def edges_inside(self, inner: np.ndarray) -> np.ndarray:
         """For k edges whose two end points are in the set: whether all their interior check points are.
 
@@ -165,8 +170,15 @@ class BoxSet(FeasibleSet):
         self._bounds = (*self.lo.tolist(), *self.hi.tolist())  # Python floats for the scalar test
 
     def contains(self, x: float, y: float, z: float) -> bool:
+        return self.node_test()(x, y, z)
+
+    def node_test(self) -> Callable[[float, float, float], bool]:
         x0, y0, z0, x1, y1, z1 = self._bounds
-        return x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1
+
+        def in_box(x: float, y: float, z: float) -> bool:
+            return x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1
+
+        return in_box
 
     def contains_points(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -219,15 +231,21 @@ class InformedSet(FeasibleSet):
         self._zone_code: Callable[[tuple[float, float, float]], int] = zone_code
 
     def contains(self, x: float, y: float, z: float) -> bool:
-        # Cheapest first: the convex constraints in Python floats, then one zone lookup.
+        return self.node_test()(x, y, z)
+
+    def node_test(self) -> Callable[[float, float, float], bool]:
         x0, y0, z0, x1, y1, z1 = self._bounds
-        if not (x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1):
-            return False
         bx, by, bz, l2 = self._reach
-        dx, dy, dz = x - bx, y - by, z - bz
-        if not (dz >= 0.0 and dx * dx + dy * dy + dz * dz <= l2):
-            return False
-        return self._zone_code((x, y, z)) == Zone.SAFE
+        zone_code, safe = self._zone_code, int(Zone.SAFE)
+
+        def informed(x: float, y: float, z: float) -> bool:
+            # Cheapest first: the convex constraints in Python floats, then one zone lookup.
+            if not (x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1):
+                return False
+            dx, dy, dz = x - bx, y - by, z - bz
+            return dz >= 0.0 and dx * dx + dy * dy + dz * dz <= l2 and zone_code((x, y, z)) == safe
+
+        return informed
 
     def contains_points(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -274,6 +292,17 @@ class Intersection(FeasibleSet):
 
     def contains(self, x: float, y: float, z: float) -> bool:
         return all(p.contains(x, y, z) for p in self.parts)
+
+    def node_test(self) -> Callable[[float, float, float], bool]:
+        tests = tuple(p.node_test() for p in self.parts)
+
+        def in_all(x: float, y: float, z: float) -> bool:
+            for test in tests:
+                if not test(x, y, z):
+                    return False
+            return True
+
+        return in_all
 
     def contains_points(self, points: np.ndarray) -> np.ndarray:
         ok = self.parts[0].contains_points(points)
@@ -333,7 +362,7 @@ class StayInside:
         self.feasible = feasible
         self.edges = edges
         self.checks_edges = not feasible.convex
-        self.node_ok = feasible.contains  # bound once: the loop calls it every iteration
+        self.node_ok = feasible.node_test()  # built once: the loop calls it every iteration
         self.added: Callable[[Tree, int], None] | None = None  # no per-node state
 
     def parent_edges_ok(self, tree: Tree, parents: np.ndarray, x: float, y: float, z: float) -> np.ndarray:

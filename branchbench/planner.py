@@ -292,6 +292,8 @@ class Planner:
         self._zones = zones_function(safety_map) if self.zone_aware and safety_map is not None else None
         # Box samples are all feasible for the box itself: no filtering (and no numpy call) per batch.
         self._accept = None if isinstance(self.feasible_set, BoxSet) else self.feasible_set.contains_points
+        # The search accepts goal nodes within R minus a margin: the servo's final tolerance.
+        self._goal_ball = GoalBall(self.goal_in_base, cfg.goal_radius_m - cfg.goal_margin_m)
         self._goal_problem: str | None = None
         self._goal_checked = False
 
@@ -486,15 +488,14 @@ class Planner:
         # Start feasibility decides the rule: from a feasible start every node and edge must be feasible;
         # otherwise the downhill exit of the module docstring applies (slower, rare).
         rule: GrowthRule = self._inside
-        if not self.feasible_set.contains(*start.tolist()):
+        if not self._inside.node_ok(*start.tolist()):
             rule = DownhillExit(self.feasible_set, self.edges, self._zones, start)
         s = rrt_star(
             start,
             goal_biased_samples(rng, self.lo, self.hi, self.goal_in_base, cfg.goal_bias, self._accept),
             rule,
             objective,
-            # The search accepts goal nodes within R minus a margin: the servo's final tolerance.
-            GoalBall(self.goal_in_base, cfg.goal_radius_m - cfg.goal_margin_m),
+            self._goal_ball,
             Termination(cfg.max_iterations, cfg.max_time_s, refine_it, cfg.refine_time_s),
             step_m=cfg.step_m,
             radius_m=cfg.neighbour_radius_m,

@@ -17,7 +17,6 @@ for bit, unless a wall-time budget cuts the search.
 from __future__ import annotations
 
 import math
-import operator
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -31,20 +30,25 @@ from branchbench.spatial_index import SpatialIndex
 
 
 class GoalBall:
-    """The goal region the search accepts: the ball of ``radius_m`` around ``centre`` (3,) [m]."""
+    """The goal region the search accepts: the ball of ``radius_m`` around ``centre`` (3,) [m].
 
-    __slots__ = ("centre", "radius_m", "_c", "_r2")
+    Attributes:
+        contains: ``contains(x, y, z) -> bool`` (a closure: the search calls it every iteration).
+    """
+
+    contains: Callable[[float, float, float], bool]
 
     def __init__(self, centre: np.ndarray, radius_m: float) -> None:
         self.centre = np.array(centre, dtype=float)
         self.radius_m = float(radius_m)
-        self._c = tuple(self.centre.tolist())
-        self._r2 = self.radius_m**2
+        cx, cy, cz = self.centre.tolist()
+        r2 = self.radius_m**2
 
-    def contains(self, x: float, y: float, z: float) -> bool:
-        cx, cy, cz = self._c
-        dx, dy, dz = x - cx, y - cy, z - cz
-        return dx * dx + dy * dy + dz * dz <= self._r2
+        def contains(x: float, y: float, z: float) -> bool:
+            dx, dy, dz = x - cx, y - cy, z - cz
+            return dx * dx + dy * dy + dz * dz <= r2
+
+        self.contains = contains
 
 
 @dataclass(frozen=True)
@@ -138,7 +142,7 @@ def rrt_star(
     node_cost = objective.node_cost if objective.node_terms else None
     edge_cost = objective.edge_cost if objective.edge_terms else None
     in_goal, done = goal.contains, stop.checker(t0)
-    sqrt, plus, cost_of, step2 = math.sqrt, operator.add, cost.__getitem__, step_m * step_m
+    sqrt, step2 = math.sqrt, step_m * step_m
     it, first_it, first_t = 0, -1, math.nan
     best, best_node = math.inf, -1
     goal_nodes: list[int] = []
@@ -161,20 +165,24 @@ def rrt_star(
             continue
 
         # 8: parent q_min: the neighbour within r with the cheapest valid edge (edges checked cheapest first)
-        near_idx, near_d2 = near(qx, qy, qz, shift)
-        near_d = list(map(sqrt, near_d2))  # edge lengths [m]
+        near_idx, near_len = near(qx, qy, qz, shift)  # edge lengths [m]
+        near_c = near_len  # edge costs: length plus edge terms
         if edge_cost is not None:
             extra = edge_cost(tree.xyz[near_idx], np.array([[qx, qy, qz]])).tolist()
-            near_d = [d + e for d, e in zip(near_d, extra, strict=True)]
-        via = list(map(plus, map(cost_of, near_idx), near_d))  # cost(q_j) + c(q_j, q_new)
+            near_c = [d + e for d, e in zip(near_len, extra, strict=True)]
+        via = []  # cost(q_j) + c(q_j, q_new)
+        k, c_min = 0, math.inf
+        for m, (j, c) in enumerate(zip(near_idx, near_c)):  # noqa: B905 (same length; strict= costs here)
+            c += cost[j]
+            via.append(c)
+            if c < c_min:
+                k, c_min = m, c
         if checks_edges:
             order = sorted(range(len(via)), key=via.__getitem__)
             ok = rule.parent_edges_ok(tree, np.array([near_idx[o] for o in order]), qx, qy, qz)
             if not ok.any():
                 continue
             k = order[int(ok.argmax())]
-        else:
-            k = via.index(min(via))
         i_par = near_idx[k]
 
         # 7: set_node_cost: the node's own terms (Eq. 8), parent-free; 9: add q_new under q_min
@@ -186,13 +194,12 @@ def rrt_star(
             added(tree, new)
 
         # 10: rewire the neighbours that get cheaper through q_new; each keeps its own cost
+        back = near_c
         if edge_cost is not None:
             extra = edge_cost(tree.xyz[new : new + 1], tree.xyz[near_idx]).tolist()
-            back = [sqrt(d2) + e for d2, e in zip(near_d2, extra, strict=True)]
-        else:
-            back = near_d
+            back = [d + e for d, e in zip(near_len, extra, strict=True)]
         cand = []
-        for j, dj in zip(near_idx, back, strict=True):
+        for j, dj in zip(near_idx, back):  # noqa: B905 (same length by construction)
             c_j = c_new + dj + own[j]
             if j != i_par and c_j < cost[j] - 1e-12:
                 cand.append((j, c_j))

@@ -38,11 +38,11 @@ class Tree:
         children: Child indices of each node.
     """
 
+    add: Callable[[float, float, float, int, float, float], int]
+
     def __init__(self, root: np.ndarray, capacity: int) -> None:
         x, y, z = (float(v) for v in root)
         self.xyz = np.empty((max(capacity, 1), 3))
-        # A flat view of the positions: writing a row through it is ~3x faster than xyz[i] = (x, y, z).
-        self._flat = memoryview(self.xyz).cast("B").cast("d")  # type: ignore[arg-type]
         self.xyz[0] = (x, y, z)
         self.xs, self.ys, self.zs = [x], [y], [z]
         self.cost = [0.0]
@@ -58,13 +58,21 @@ class Tree:
         cost_append, own_append, parent_append = self.cost.append, self.own.append, self.parent.append
         parent, children = self.parent, self.children
         children_append = children.append
+        # A flat view of the positions: writing a row through it is ~3x faster than xyz[i] = (x, y, z).
+        flat = memoryview(self.xyz).cast("B").cast("d")  # type: ignore[arg-type]
+        end = len(flat)
 
         def add(x: float, y: float, z: float, parent_index: int, cost: float, own: float) -> int:
+            nonlocal flat, end
             i = len(parent)
             k = 3 * i
-            if k == len(self._flat):
-                self._grow()
-            flat = self._flat
+            if k == end:  # full: double the position array (rare; only timed searches start small)
+                flat.release()
+                grown = np.empty((2 * self.xyz.shape[0], 3))
+                grown[:i] = self.xyz
+                self.xyz = grown
+                flat = memoryview(grown).cast("B").cast("d")  # type: ignore[arg-type]
+                end = len(flat)
             flat[k] = x
             flat[k + 1] = y
             flat[k + 2] = z
@@ -114,10 +122,3 @@ class Tree:
     def positions(self) -> np.ndarray:
         """(n, 3) live node positions [m], a copy."""
         return self.xyz[: len(self.parent)].copy()
-
-    def _grow(self) -> None:
-        old = self.xyz
-        self._flat.release()
-        self.xyz = np.empty((2 * old.shape[0], 3))
-        self.xyz[: old.shape[0]] = old
-        self._flat = memoryview(self.xyz).cast("B").cast("d")  # type: ignore[arg-type]

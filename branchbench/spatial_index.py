@@ -22,6 +22,7 @@ Neighbours come in ascending index order from the scan and in cell order from th
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -38,7 +39,7 @@ _CELL_OFFSETS = tuple(
     (a * _SHIFT + b) * _SHIFT + c for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
 )
 
-Neighbours = tuple[list[int], list[float]]
+Neighbours = tuple[list[int], list[float]]  # node indices, distances or squared distances
 
 
 class SpatialIndex:
@@ -55,7 +56,7 @@ class SpatialIndex:
     Attributes:
         nearest: ``nearest(x, y, z) -> (i, d2)``: the node nearest to the point (lowest index on ties in a
             small tree, first found in a hashed one) and its squared distance [m^2]. Remembers the query.
-        near: ``near(x, y, z, shift_m) -> (indices, squared distances)``: the nodes within r of the new node
+        near: ``near(x, y, z, shift_m) -> (indices, distances [m])``: the nodes within r of the new node
             (x, y, z). ``shift_m`` is None when it is the last ``nearest`` query's point itself, else how far
             it was moved from there towards that query's nearest node [m]. Never empty: the query's nearest
             node is always a neighbour (it is within the steer step; only rounding could drop it). The
@@ -77,6 +78,7 @@ class SpatialIndex:
         grid_get = grid.get
         q = np.empty(3)
         ones = np.ones(3)
+        sqrt = math.sqrt
         hashed = False
         # The last nearest() query: its scan row (small tree) or hashed neighbours, and its answer.
         row = ones
@@ -106,7 +108,6 @@ class SpatialIndex:
 
         def nearest(x: float, y: float, z: float) -> tuple[int, float]:
             nonlocal row, hash_near, last_i, last_d2
-            hash_near = None
             if hashed:
                 idx, dd = within(x, y, z)
                 if idx:
@@ -114,6 +115,7 @@ class SpatialIndex:
                     m = dd.index(min(dd))
                     last_i, last_d2 = idx[m], dd[m]
                     return last_i, last_d2
+                hash_near = None
             q[0], q[1], q[2] = x, y, z
             d = tree.xyz[: len(xs)] - q
             d *= d
@@ -125,8 +127,11 @@ class SpatialIndex:
         def near(x: float, y: float, z: float, shift_m: float | None) -> Neighbours:
             if hashed:
                 if shift_m is None and hash_near is not None:
-                    return hash_near
-                idx, dd = within(x, y, z)
+                    idx, dd = hash_near
+                else:
+                    idx, dd = within(x, y, z)
+                if idx:
+                    return idx, list(map(sqrt, dd))
             else:
                 lim = r if shift_m is None else shift_m + r
                 idx, dd = [], []
@@ -135,13 +140,17 @@ class SpatialIndex:
                     d2 = dx * dx + dy * dy + dz * dz
                     if d2 <= r2:
                         idx.append(j)
-                        dd.append(d2)
-            if not idx:
-                return [last_i], [last_d2]
-            return idx, dd
+                        dd.append(sqrt(d2))
+                if idx:
+                    return idx, dd
+            return [last_i], [sqrt(last_d2)]
+
+        fill_at = SCAN_BELOW - 1
 
         def insert(i: int) -> None:
             nonlocal hashed
+            if i < fill_at:
+                return
             if hashed:
                 k = key(xs[i], ys[i], zs[i])
                 cell = grid_get(k)
@@ -149,7 +158,7 @@ class SpatialIndex:
                     grid[k] = [i]
                 else:
                     cell.append(i)
-            elif i + 1 == SCAN_BELOW:  # from now on queries use the hash: fill it once
+            else:  # i + 1 == SCAN_BELOW: from now on queries use the hash; fill it once
                 for j in range(i + 1):
                     grid.setdefault(key(xs[j], ys[j], zs[j]), []).append(j)
                 hashed = True
