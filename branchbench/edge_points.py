@@ -9,7 +9,7 @@ plan whose edges were all checked has therefore had every one of its waypoints c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,11 @@ class EdgePoints:
 
     spacing_m: float
     resolution_m: float
+    #: Check parts per waypoint piece, ceil(spacing / resolution).
+    sub: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "sub", max(1, math.ceil(self.spacing_m / self.resolution_m - 1e-9)))
 
     def interior(self, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
         """Interior check points of the edges src -> dst (parent to child), (M, k, 3) [m].
@@ -42,17 +47,14 @@ class EdgePoints:
             (M, k, 3): edge i's ``m_i - 1`` interior points, then its last one repeated (short edges are
             padded with their own points; an edge with ``m_i = 1`` is padded with its start). M may be 0.
         """
-        src = np.broadcast_to(src, np.broadcast_shapes(src.shape, dst.shape))
-        dst = np.broadcast_to(dst, src.shape)
-        diff = dst - src  # (k, 3)
-        sub = max(1, math.ceil(self.spacing_m / self.resolution_m - 1e-9))
-        m = pieces(np.sqrt(np.einsum("ij,ij->i", diff, diff)), self.spacing_m) * sub  # (k,)
+        diff = dst - src  # (k, 3); a (1, 3) end broadcasts
+        m = pieces(np.sqrt(np.einsum("ij,ij->i", diff, diff)), self.spacing_m) * self.sub  # (k,)
         top = int(m.max())
         if top <= 1:
-            return np.empty((0, src.shape[0], 3))
+            return np.empty((0, diff.shape[0], 3))
         j = np.arange(1, top)[:, None]  # (M, 1)
-        t = np.minimum(j, m[None, :] - 1) / m[None, :]  # (M, k); m_i = 1 gives t = 0: the parent itself
-        return src[None, :, :] + t[:, :, None] * diff[None, :, :]
+        t = np.minimum(j, m - 1) / m  # (M, k); m_i = 1 gives t = 0: the parent itself
+        return src + t[:, :, None] * diff  # (M, k, 3)
 
     def check_points(self, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
         """The interior check points of one edge src -> dst (parent to child), (m - 1, 3) [m], no padding."""

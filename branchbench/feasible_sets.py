@@ -42,6 +42,10 @@ from branchbench.zones import Zone
 
 ZonesFn = Callable[[np.ndarray], np.ndarray]
 
+# Plain ints for comparisons with zone arrays: numpy compares an array with an IntEnum member ~6x slower
+# (3 us against 0.5 us for a few points) than with an int.
+_SAFE, _RISKY = int(Zone.SAFE), int(Zone.RISKY)
+
 
 class ZoneLookup(Protocol):
     """What the planner needs from :class:`branchbench.safety_map.SafetyMap`.
@@ -112,7 +116,8 @@ class FeasibleSet(ABC):
         """
         if self.convex or inner.shape[0] == 0:
             return np.ones(inner.shape[1], dtype=bool)
-        return np.all(self.contains_points(inner.reshape(-1, 3)).reshape(inner.shape[:2]), axis=0)
+        inside: np.ndarray = self.contains_points(inner.reshape(-1, 3)).reshape(inner.shape[:2])
+        return inside.all(axis=0)
 
     def excludes_ball(self, centre: np.ndarray, radius_m: float) -> str | None:
         """A reason why no point of the ball can be in the set ("lies 0.3 m outside the box"), or None.
@@ -236,7 +241,7 @@ class InformedSet(FeasibleSet):
     def node_test(self) -> Callable[[float, float, float], bool]:
         x0, y0, z0, x1, y1, z1 = self._bounds
         bx, by, bz, l2 = self._reach
-        zone_code, safe = self._zone_code, int(Zone.SAFE)
+        zone_code, safe = self._zone_code, _SAFE
 
         def informed(x: float, y: float, z: float) -> bool:
             # Cheapest first: the convex constraints in Python floats, then one zone lookup.
@@ -254,7 +259,7 @@ class InformedSet(FeasibleSet):
         ok &= np.einsum("ij,ij->i", rel, rel) <= self.length_m**2
         ok &= rel[:, 2] >= 0.0
         if ok.any():
-            ok[ok] = self.zones(p[ok]) == Zone.SAFE
+            ok[ok] = self.zones(p[ok]) == _SAFE
         return ok
 
     def edges_inside(self, inner: np.ndarray) -> np.ndarray:
@@ -262,7 +267,7 @@ class InformedSet(FeasibleSet):
         if inner.shape[0] == 0:
             return np.ones(inner.shape[1], dtype=bool)
         zones = self.zones(inner.reshape(-1, 3)).reshape(inner.shape[:2])
-        return np.all(zones == Zone.SAFE, axis=0)
+        return (zones == _SAFE).all(axis=0)
 
     def excludes_ball(self, centre: np.ndarray, radius_m: float) -> str | None:
         why = super().excludes_ball(centre, radius_m)
@@ -391,7 +396,7 @@ class DownhillExit:
         self.edges = edges
         self.zones = zones
         start = np.asarray(start, dtype=float).reshape(1, 3)
-        self.start_risky = zones is not None and int(zones(start)[0]) == Zone.RISKY
+        self.start_risky = zones is not None and int(zones(start)[0]) == _RISKY
         self.measure = [float(feasible.distance(start)[0])]  # m of each tree node [m]
         self.added: Callable[[Tree, int], None] | None = self._added
 
@@ -399,7 +404,7 @@ class DownhillExit:
         if self.zones is None:
             return True
         p = np.array([[x, y, z]])
-        return int(self.zones(p)[0]) != Zone.RISKY or bool(self.feasible.contains_points(p)[0])
+        return int(self.zones(p)[0]) != _RISKY or bool(self.feasible.contains_points(p)[0])
 
     def parent_edges_ok(self, tree: Tree, parents: np.ndarray, x: float, y: float, z: float) -> np.ndarray:
         k = parents.shape[0]
@@ -427,9 +432,9 @@ class DownhillExit:
         feas = self.feasible.contains_points(flat).reshape(pts.shape[:2])
         meas = self.feasible.distance(flat).reshape(pts.shape[:2])
         if self.zones is not None:
-            risky = (self.zones(flat) == Zone.RISKY).reshape(pts.shape[:2])
+            risky = (self.zones(flat) == _RISKY).reshape(pts.shape[:2])
         else:
             risky = np.zeros(pts.shape[:2], dtype=bool)
         inner = feas[:-1] | ((~risky[:-1] | src_risky) & (meas[:-1] <= m_src))
         end = feas[-1] | (~risky[-1] & (meas[-1] < m_src))
-        return np.all(inner, axis=0) & end
+        return inner.all(axis=0) & end

@@ -41,7 +41,7 @@ class Tree:
     add: Callable[[float, float, float, int, float, float], int]
 
     def __init__(self, root: np.ndarray, capacity: int) -> None:
-        x, y, z = (float(v) for v in root)
+        x, y, z = np.asarray(root, dtype=float).tolist()
         self.xyz = np.empty((max(capacity, 1), 3))
         self.xyz[0] = (x, y, z)
         self.xs, self.ys, self.zs = [x], [y], [z]

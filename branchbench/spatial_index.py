@@ -16,7 +16,7 @@ sample (triangle inequality), so only those few rows of the scan are tested exac
 sample's own neighbours are returned when the new node is the sample.
 
 Distances are squared sums ``dx*dx + dy*dy + dz*dz`` evaluated in that order, as Python floats or by a
-matrix product with ones (the same rounding, checked bit for bit), so both regimes agree to the last bit.
+product with ones (the same rounding, checked bit for bit), so both regimes agree to the last bit.
 Neighbours come in ascending index order from the scan and in cell order from the hash.
 """
 
@@ -38,6 +38,9 @@ _SHIFT = 1 << 11  # cell index range per axis in the packed key
 _CELL_OFFSETS = tuple(
     (a * _SHIFT + b) * _SHIFT + c for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
 )
+
+_ONES = np.ones(3)  # row sums by a product with ones (never written)
+_ONES.setflags(write=False)
 
 Neighbours = tuple[list[int], list[float]]  # node indices, distances or squared distances
 
@@ -72,12 +75,13 @@ class SpatialIndex:
         self.tree = tree
         self.radius_m = radius_m
         r, r2, inv_h = radius_m, radius_m * radius_m, 1.0 / radius_m
-        ox, oy, oz = (float(v) for v in origin)
+        ox, oy, oz = np.asarray(origin, dtype=float).tolist()
         xs, ys, zs = tree.xs, tree.ys, tree.zs  # append-only: the bindings stay valid
         grid: dict[int, list[int]] = {}
         grid_get = grid.get
         q = np.empty(3)
-        ones = np.ones(3)
+        ones = _ONES
+        lim2 = np.zeros(())  # a 0-d array: comparing a row with it skips numpy's scalar conversion
         sqrt = math.sqrt
         hashed = False
         # The last nearest() query: its scan row (small tree) or hashed neighbours, and its answer.
@@ -119,7 +123,7 @@ class SpatialIndex:
             q[0], q[1], q[2] = x, y, z
             d = tree.xyz[: len(xs)] - q
             d *= d
-            row = d @ ones  # row sums (x^2 + y^2) + z^2; matmul has the lowest fixed cost here
+            row = d.dot(ones)  # row sums (x^2 + y^2) + z^2; the method has the lowest fixed cost here
             last_i = int(row.argmin())
             last_d2 = float(row[last_i])
             return last_i, last_d2
@@ -134,8 +138,9 @@ class SpatialIndex:
                     return idx, list(map(sqrt, dd))
             else:
                 lim = r if shift_m is None else shift_m + r
+                lim2[()] = lim * lim
                 idx, dd = [], []
-                for j in (row <= lim * lim).nonzero()[0].tolist():
+                for j in (row <= lim2).nonzero()[0].tolist():
                     dx, dy, dz = xs[j] - x, ys[j] - y, zs[j] - z
                     d2 = dx * dx + dy * dy + dz * dz
                     if d2 <= r2:
