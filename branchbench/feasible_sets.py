@@ -116,8 +116,8 @@ class FeasibleSet(ABC):
         """
         if self.convex or inner.shape[0] == 0:
             return np.ones(inner.shape[1], dtype=bool)
-        inside: np.ndarray = self.contains_points(inner.reshape(-1, 3)).reshape(inner.shape[:2])
-        return inside.all(axis=0)
+        inside = self.contains_points(inner.reshape(-1, 3)).reshape(inner.shape[:2])
+        return np.asarray(inside.all(axis=0))
 
     def excludes_ball(self, centre: np.ndarray, radius_m: float) -> str | None:
         """A reason why no point of the ball can be in the set ("lies 0.3 m outside the box"), or None.
