@@ -173,9 +173,10 @@ class BoxSet(FeasibleSet):
     def __init__(self, lo: np.ndarray, hi: np.ndarray, grid_m: float, label: str) -> None:
         super().__init__(lo, hi, grid_m, label)
         self._bounds = (*self.lo.tolist(), *self.hi.tolist())  # Python floats for the scalar test
+        self._test = self.node_test()
 
     def contains(self, x: float, y: float, z: float) -> bool:
-        return self.node_test()(x, y, z)
+        return self._test(x, y, z)
 
     def node_test(self) -> Callable[[float, float, float], bool]:
         x0, y0, z0, x1, y1, z1 = self._bounds
@@ -234,9 +235,10 @@ class InformedSet(FeasibleSet):
                 return int(self.zones(np.array([p]))[0])
 
         self._zone_code: Callable[[tuple[float, float, float]], int] = zone_code
+        self._test = self.node_test()
 
     def contains(self, x: float, y: float, z: float) -> bool:
-        return self.node_test()(x, y, z)
+        return self._test(x, y, z)
 
     def node_test(self) -> Callable[[float, float, float], bool]:
         x0, y0, z0, x1, y1, z1 = self._bounds

@@ -290,8 +290,6 @@ class Planner:
         self.feasible_set = self.strategy.feasible_set(self)
         self._inside = StayInside(self.feasible_set, self.edges)
         self._zones = zones_function(safety_map) if self.zone_aware and safety_map is not None else None
-        # Box samples are all feasible for the box itself: no filtering (and no numpy call) per batch.
-        self._accept = None if isinstance(self.feasible_set, BoxSet) else self.feasible_set.contains_points
         # The search accepts goal nodes within R minus a margin: the servo's final tolerance.
         self._goal_ball = GoalBall(self.goal_in_base, cfg.goal_radius_m - cfg.goal_margin_m)
         self._goal_problem: str | None = None
@@ -338,18 +336,23 @@ class Planner:
         """
         return self.feasible_set.distance(np.asarray(points_in_base, dtype=float).reshape(-1, 3))
 
-    def _check_goal(self) -> None:
-        """Raise NoPlanError at once when the goal region cannot contain a feasible node."""
-        if not self._goal_checked:
-            self._goal_problem = self._goal_region_problem()
-            self._goal_checked = True
-        if self._goal_problem:
-            raise NoPlanError(self._goal_problem)
+    def _check_goal(self, feasible: FeasibleSet) -> None:
+        """Raise NoPlanError at once when the goal region cannot contain a feasible node (cached for the
+        planner's own set, whose answer never changes)."""
+        if feasible is not self.feasible_set:
+            problem = self._goal_region_problem(feasible)
+        else:
+            if not self._goal_checked:
+                self._goal_problem = self._goal_region_problem(feasible)
+                self._goal_checked = True
+            problem = self._goal_problem
+        if problem:
+            raise NoPlanError(problem)
 
-    def _goal_region_problem(self) -> str | None:
+    def _goal_region_problem(self, feasible: FeasibleSet) -> str | None:
         g, big_r = self.goal_in_base, self.cfg.goal_radius_m
         where = f"goal {np.round(g, 4).tolist()} (R = {big_r} m)"
-        why = self.feasible_set.excludes_ball(g, big_r)
+        why = feasible.excludes_ball(g, big_r)
         if why:
             return f"no plan: {where} {why}"
         # Probe the goal ball on a small grid (plus its centre): no feasible probe point means the goal
@@ -357,7 +360,7 @@ class Planner:
         t = np.linspace(-big_r, big_r, _GOAL_PROBE_POINTS)
         cube = np.stack(np.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)
         probe = g + np.vstack([np.zeros(3), cube[np.einsum("ij,ij->i", cube, cube) <= big_r**2]])
-        if not self.feasible(probe).any():
+        if not feasible.contains_points(probe).any():
             return f"no plan: {where}: no point of the goal region is feasible ({self.variant})"
         return None
 
@@ -373,6 +376,8 @@ class Planner:
         refine_iterations: int | None = None,
         finish_at_goal_center: bool | None = None,
         quat_goal_xyzw: Sequence[float] | np.ndarray | None = None,
+        feasible_set: FeasibleSet | None = None,
+        costs: Objective | None = None,
     ) -> Plan:
         """Plan from a start to the goal region.
 
@@ -385,6 +390,10 @@ class Planner:
             refine_iterations: Overrides ``refine_iterations`` of the config.
             finish_at_goal_center: Overrides ``finish_at_goal_center`` of the config.
             quat_goal_xyzw: Gripper orientation at the path's end; None: the planner's ``quat_goal_xyzw``.
+            feasible_set: The set this plan's tree grows in, for a set that changes between plans (one
+                that depends on an online estimate, say, intersected with :attr:`feasible_set`); None: the
+                variant's own, built once.
+            costs: Node and edge terms added to this plan's objective (besides the Eq. 8 penalty).
 
         Returns:
             The plan.
@@ -397,16 +406,22 @@ class Planner:
         start = _vec(p_start_in_base, 3, "p_start_in_base")
         q_start = _vec(quat_start_xyzw, 4, "quat_start_xyzw")
         q_goal = self.quat_goal_xyzw if quat_goal_xyzw is None else _vec(quat_goal_xyzw, 4, "quat_goal_xyzw")
-        self._check_goal()
+        feasible = self.feasible_set if feasible_set is None else feasible_set
+        self._check_goal(feasible)
         penalty = FailedPathPenalty(failed_paths, self.cfg.penalty_radius_m, self.cfg.penalty_epsilon_m)
+        objective = self.strategy.objective(self, penalty)
+        if costs is not None:
+            objective = Objective(
+                objective.node_terms + costs.node_terms, objective.edge_terms + costs.edge_terms
+            )
         refine = self.cfg.refine_iterations if refine_iterations is None else refine_iterations
-        s = self._search(start, rng, self.strategy.objective(self, penalty), refine)
+        s = self._search(start, rng, objective, refine, feasible)
         path = [s.goal_node]
         while s.parent[path[-1]] >= 0:
             path.append(int(s.parent[path[-1]]))
         nodes = s.nodes[path[::-1]]  # (k, 3) [m]
         finish = self.cfg.finish_at_goal_center if finish_at_goal_center is None else finish_at_goal_center
-        if finish and self._can_finish_at_centre(nodes[-1]):
+        if finish and self._can_finish_at_centre(nodes[-1], feasible):
             nodes = np.vstack([nodes, self.goal_in_base])  # not a tree node: the tree cost is unchanged
         wps = self.edges.waypoints(nodes)
         quats = slerp_along_path(wps, q_start, q_goal)
@@ -431,12 +446,12 @@ class Planner:
             failed_paths=penalty.count,
         )
 
-    def _can_finish_at_centre(self, p_end: np.ndarray) -> bool:
+    def _can_finish_at_centre(self, p_end: np.ndarray, feasible: FeasibleSet) -> bool:
         """The segment from a feasible path end inside the goal region to the goal centre is feasible."""
-        if np.linalg.norm(p_end - self.goal_in_base) < 1e-9 or not self.feasible(p_end[None])[0]:
+        if np.linalg.norm(p_end - self.goal_in_base) < 1e-9 or not feasible.contains_points(p_end[None])[0]:
             return False
         pts = np.vstack([self.edges.check_points(p_end, self.goal_in_base), self.goal_in_base])
-        return bool(self.feasible(pts).all())
+        return bool(feasible.contains_points(pts).all())
 
     def replan(
         self,
@@ -445,6 +460,8 @@ class Planner:
         rng: np.random.Generator,
         *,
         quat_goal_xyzw: Sequence[float] | np.ndarray | None = None,
+        feasible_set: FeasibleSet | None = None,
+        costs: Objective | None = None,
     ) -> Plan:
         """Force-aware replanning: from the current grasp pose, away from all failed paths, to the goal.
 
@@ -454,7 +471,7 @@ class Planner:
             failed_paths: All earlier paths that exceeded the force bound, each (m, 3) [m]; their penalties
                 add up.
             rng: The only source of randomness.
-            quat_goal_xyzw: Gripper orientation at the path's end; None: the planner's ``quat_goal_xyzw``.
+            quat_goal_xyzw, feasible_set, costs: As :meth:`plan`.
 
         Returns:
             The new plan.
@@ -472,12 +489,19 @@ class Planner:
             # force is too high.
             finish_at_goal_center=False,
             quat_goal_xyzw=quat_goal_xyzw,
+            feasible_set=feasible_set,
+            costs=costs,
         )
 
     # ------------------------------------------------------------------ the search
 
     def _search(
-        self, start: np.ndarray, rng: np.random.Generator, objective: Objective, refine_it: int
+        self,
+        start: np.ndarray,
+        rng: np.random.Generator,
+        objective: Objective,
+        refine_it: int,
+        feasible: FeasibleSet,
     ) -> SearchResult:
         """Compose the search's parts for this start and run it; raise NoPlanError if the goal was missed."""
         cfg = self.cfg
@@ -485,14 +509,17 @@ class Planner:
         timed = cfg.max_time_s is not None or cfg.refine_time_s > 0.0
         # Preallocated for the iteration budget (a timed search starts smaller and doubles as needed).
         capacity = min(cfg.max_iterations + 1, 1 << 16) if timed else cfg.max_iterations + 1
+        inside = self._inside if feasible is self.feasible_set else StayInside(feasible, self.edges)
         # Start feasibility decides the rule: from a feasible start every node and edge must be feasible;
         # otherwise the downhill exit of the module docstring applies (slower, rare).
-        rule: GrowthRule = self._inside
-        if not self._inside.node_ok(*start.tolist()):
-            rule = DownhillExit(self.feasible_set, self.edges, self._zones, start)
+        rule: GrowthRule = inside
+        if not inside.node_ok(*start.tolist()):
+            rule = DownhillExit(feasible, self.edges, self._zones, start)
+        # Box samples are all in the box: no filtering (and no numpy call) per batch for the box itself.
+        accept = None if isinstance(feasible, BoxSet) else feasible.contains_points
         s = rrt_star(
             start,
-            goal_biased_samples(rng, self.lo, self.hi, self.goal_in_base, cfg.goal_bias, self._accept),
+            goal_biased_samples(rng, self.lo, self.hi, self.goal_in_base, cfg.goal_bias, accept),
             rule,
             objective,
             self._goal_ball,

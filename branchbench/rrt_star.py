@@ -3,10 +3,15 @@
 The loop knows no variant. It is given a sample stream (:mod:`branchbench.sampling`), a growth rule that
 accepts nodes and edges (:mod:`branchbench.feasible_sets`), an objective (:mod:`branchbench.cost_terms`), a
 goal ball and a termination rule, and it builds its own tree (:mod:`branchbench.rrt_tree`) and spatial
-index (:mod:`branchbench.spatial_index`). Per iteration it calls, in this order: the sampler, the index's
-``nearest``, the rule's ``node_ok``, the index's ``near``, the rule's ``parent_edges_ok`` (when the rule
-checks edges), the objective's node and edge terms (when there are any), ``tree.add``, ``index.insert``,
-``rule.added``, the rule's ``rewire_edges_ok`` and ``tree.rewire`` (for the neighbours that get cheaper).
+index (:mod:`branchbench.spatial_index`). Per iteration it calls, in this order:
+
+1. ``next(samples)``; the index's ``nearest(x, y, z)``; steers; the rule's ``node_ok(x, y, z)``;
+2. the index's ``near(x, y, z, shift)``; the objective's edge terms for the candidate parents (if any);
+   the rule's ``parent_edges_ok(tree, parents, x, y, z)`` (if the rule checks edges);
+3. the objective's node terms (if any); ``tree.add``; the index's ``insert``; the rule's ``added`` (if set);
+4. the objective's edge terms for the rewires (if any); the rule's ``rewire_edges_ok(tree, new, targets)``
+   (if the rule checks edges and a neighbour would get cheaper); ``tree.rewire`` for each;
+5. the goal's ``contains(x, y, z)``; the termination rule's ``done(it, first_it, first_t)``.
 
 Speed: the loop runs 10^4 times per second, so the methods it calls every iteration are bound to locals
 once, and the tree's lists are read directly (they are only appended to or updated in place). The random
