@@ -63,12 +63,16 @@ class EdgePoints:
         return self.interior(src, dst)[:, 0, :]
 
     def waypoints(self, nodes: np.ndarray) -> np.ndarray:
-        """A path's waypoints (n, 3): each edge of ``nodes`` (k, 3) cut into its pieces, vertices kept."""
+        """A path's waypoints (n, 3): each edge of ``nodes`` (k, 3) cut into its pieces, vertices kept.
+
+        Interior waypoints are the check points of their edge bit for bit; each edge ends exactly at its
+        vertex (``a + 1 * (b - a)`` can miss ``b`` by an ulp).
+        """
         out = [nodes[:1]]
         for a, b in zip(nodes[:-1], nodes[1:], strict=True):
             m = int(pieces(float(np.linalg.norm(b - a)), self.spacing_m))
             t = np.arange(1, m + 1)[:, None] / m  # (m, 1): the same t = i / m as the check's j / (m sub)
-            out.append(a[None, :] + t * (b - a)[None, :])
-        pts = np.concatenate(out)
-        pts[-1] = nodes[-1]
-        return pts
+            piece = a[None, :] + t * (b - a)[None, :]
+            piece[-1] = b
+            out.append(piece)
+        return np.concatenate(out)

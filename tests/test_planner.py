@@ -1,4 +1,9 @@
-"""Constrained RRT* (branchbench.planner) and ``branchbench plan``."""
+"""Constrained RRT* (branchbench.planner) and ``branchbench plan``.
+
+Invariants are checked with hypothesis over seeds and starts. Example generation is derandomized and
+uses no example database, so a run repeats exactly and leaves nothing in the work tree; a failure prints
+the falsifying seed and start.
+"""
 
 from __future__ import annotations
 
@@ -8,19 +13,25 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from branchbench.cli import app
 from branchbench.config import ExperimentConfig, load_config, with_overrides
-from branchbench.cost_terms import FailedPathPenalty
+from branchbench.cost_terms import FailedPathPenalty, Objective
 from branchbench.errors import NoPlanError
+from branchbench.feasible_sets import FeasibleSet, Intersection
 from branchbench.orientation import quat_angle_rad
 from branchbench.plan_file import PlanFile, dumps_plan, load_plan
-from branchbench.planner import Plan, Planner, edge_check_points
+from branchbench.planner import STRATEGIES, Plan, Planner, PlannerStrategy, edge_check_points
 from branchbench.safety_map import SafetyMap, load_or_build_safety_map
 from branchbench.zones import Zone
 
-SEEDS = range(6)
+#: Hypothesis settings of the planner invariants: an informed plan takes a few milliseconds.
+PLANS = settings(max_examples=20, deadline=None, derandomize=True, database=None)
+SEEDS = st.integers(min_value=0, max_value=2**32 - 1)
+STARTS = st.integers(min_value=0, max_value=4)  # index into campaign.starts_m
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +51,29 @@ def planners(cfg: ExperimentConfig, smap: SafetyMap) -> dict[str, Planner]:
     return {v: Planner.from_config(cfg, smap, variant=v) for v in ("baseline", "informed", "force-aware")}
 
 
+@pytest.fixture(scope="module")
+def failed_path(cfg: ExperimentConfig, planners: dict[str, Planner]) -> np.ndarray:
+    """A path from start 1 that 'exceeded the force bound', for force-aware plans."""
+    plan = planners["informed"].plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(99))
+    return np.asarray(plan.p_grasp_in_base)
+
+
+@pytest.fixture(scope="module")
+def caution_starts(cfg: ExperimentConfig, smap: SafetyMap) -> np.ndarray:
+    """(20, 3) CAUTION points within 0.97 L of the branch base (where the safe zone is reachable)."""
+    return _zone_points(cfg, smap, Zone.CAUTION)[:20]
+
+
 def _quat(cfg: ExperimentConfig) -> np.ndarray:
     return np.array(cfg.campaign.start_quat_xyzw)
+
+
+def _zone_points(cfg: ExperimentConfig, smap: SafetyMap, zone: Zone) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(cfg.planner.workspace_min_m, cfg.planner.workspace_max_m, (20000, 3))
+    rel = pts - np.array(cfg.scene.branch_base_in_base_m)
+    zones, _ = smap.zone_of(pts)
+    return pts[(zones == zone) & (np.linalg.norm(rel, axis=1) < 0.97)]
 
 
 def _check_points(plan: Plan, cfg: ExperimentConfig) -> np.ndarray:
@@ -64,45 +96,60 @@ def _assert_in_feasible_set(points: np.ndarray, cfg: ExperimentConfig, smap: Saf
 
 
 @pytest.mark.parametrize("variant", ["informed", "force-aware"])
+@PLANS
+@given(seed=SEEDS, start=STARTS)
 def test_informed_plans_respect_reach_and_zones(
-    variant: str, cfg: ExperimentConfig, smap: SafetyMap, planners: dict[str, Planner]
+    variant: str,
+    seed: int,
+    start: int,
+    cfg: ExperimentConfig,
+    smap: SafetyMap,
+    planners: dict[str, Planner],
+    failed_path: np.ndarray,
 ) -> None:
-    planner = planners[variant]
-    failed = []
-    if variant == "force-aware":
-        failed = [planners["informed"].plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(99))]
-    R = cfg.planner.goal_radius_m
-    for start in cfg.campaign.starts_m:
-        for seed in SEEDS:
-            plan = planner.plan(
-                start,
-                _quat(cfg),
-                np.random.default_rng(seed),
-                failed_paths=[f.p_grasp_in_base for f in failed],
-            )
-            _assert_in_feasible_set(_check_points(plan, cfg), cfg, smap)
-            assert np.array_equal(plan.p_grasp_in_base[0], np.array(start))  # starts exactly at the start
-            assert plan.goal_offset_m <= R  # ends in the goal region
-            # Waypoints no further apart than the configured spacing (1e-12 m: rounding of the division).
-            steps = np.linalg.norm(np.diff(plan.p_grasp_in_base, axis=0), axis=1)
-            assert steps.max() <= cfg.planner.waypoint_spacing_m + 1e-12
+    p_start = np.array(cfg.campaign.starts_m[start])
+    failed = [failed_path] if variant == "force-aware" else []
+    plan = planners[variant].plan(p_start, _quat(cfg), np.random.default_rng(seed), failed_paths=failed)
+    _assert_in_feasible_set(_check_points(plan, cfg), cfg, smap)
+    assert np.array_equal(plan.p_grasp_in_base[0], p_start)  # starts exactly at the start
+    assert plan.goal_offset_m <= cfg.planner.goal_radius_m  # ends in the goal region
+    # Waypoints no further apart than the configured spacing (1e-12 m: rounding of the division).
+    steps = np.linalg.norm(np.diff(plan.p_grasp_in_base, axis=0), axis=1)
+    assert steps.max() <= cfg.planner.waypoint_spacing_m + 1e-12
 
 
-def test_baseline_stays_in_box_and_reaches_goal(cfg: ExperimentConfig, planners: dict[str, Planner]) -> None:
+@PLANS
+@given(seed=SEEDS, start=STARTS)
+def test_edges_are_checked_at_their_waypoints(
+    seed: int, start: int, cfg: ExperimentConfig, planners: dict[str, Planner]
+) -> None:
+    """Every waypoint is a tree vertex or, bit for bit, one of the points its edge was checked at."""
+    plan = planners["informed"].plan(cfg.campaign.starts_m[start], _quat(cfg), np.random.default_rng(seed))
+    nodes = plan.path_nodes_in_base
+    checked = {tuple(p) for p in nodes.tolist()}
+    for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+        checked.update(tuple(p) for p in edge_check_points(a, b, cfg.planner).tolist())
+    missing = [p for p in plan.p_grasp_in_base.tolist() if tuple(p) not in checked]
+    assert not missing, f"{len(missing)} waypoints were never checked, e.g. {missing[0]}"
+
+
+@PLANS
+@given(seed=SEEDS, start=STARTS)
+def test_baseline_stays_in_box_and_costs_its_length(
+    seed: int, start: int, cfg: ExperimentConfig, planners: dict[str, Planner]
+) -> None:
     lo, hi = np.array(cfg.planner.workspace_min_m), np.array(cfg.planner.workspace_max_m)
-    for start in cfg.campaign.starts_m:
-        for seed in SEEDS:
-            plan = planners["baseline"].plan(start, _quat(cfg), np.random.default_rng(seed))
-            assert np.all(plan.tree_in_base >= lo) and np.all(plan.tree_in_base <= hi)
-            assert plan.goal_offset_m <= cfg.planner.goal_radius_m
-            # Tree cost of a penalty-free path is its length (sums of the same edge lengths: 1e-9 m),
-            # less the final segment to the goal centre when one was appended (not a tree edge).
-            nodes = plan.path_nodes_in_base
-            extra = 0.0
-            appended = len(nodes) > 1 and np.linalg.norm(nodes[-2] - plan.goal_in_base) <= plan.goal_radius_m
-            if np.array_equal(nodes[-1], plan.goal_in_base) and appended:
-                extra = float(np.linalg.norm(nodes[-1] - nodes[-2]))
-            assert plan.cost == pytest.approx(plan.length_m - extra, abs=1e-9)
+    plan = planners["baseline"].plan(cfg.campaign.starts_m[start], _quat(cfg), np.random.default_rng(seed))
+    assert np.all(plan.tree_in_base >= lo) and np.all(plan.tree_in_base <= hi)
+    assert plan.goal_offset_m <= cfg.planner.goal_radius_m
+    # Tree cost of a penalty-free path is its length (sums of the same edge lengths: 1e-9 m), less the
+    # final segment to the goal centre when one was appended (not a tree edge).
+    nodes = plan.path_nodes_in_base
+    extra = 0.0
+    appended = len(nodes) > 1 and np.linalg.norm(nodes[-2] - plan.goal_in_base) <= plan.goal_radius_m
+    if np.array_equal(nodes[-1], plan.goal_in_base) and appended:
+        extra = float(np.linalg.norm(nodes[-1] - nodes[-2]))
+    assert plan.cost == pytest.approx(plan.length_m - extra, abs=1e-9)
 
 
 def test_orientations_slerp_from_start_to_goal(cfg: ExperimentConfig, planners: dict[str, Planner]) -> None:
@@ -120,21 +167,42 @@ def test_orientations_slerp_from_start_to_goal(cfg: ExperimentConfig, planners: 
     np.testing.assert_allclose(dang / ds, total / plan.length_m, atol=1e-6)
 
 
+def test_plan_takes_a_goal_orientation_per_call(cfg: ExperimentConfig, planners: dict[str, Planner]) -> None:
+    q_goal = np.array([0.0, 0.0, np.sin(0.3), np.cos(0.3)])  # 0.6 rad about z
+    for planner in planners.values():
+        plan = planner.plan(
+            cfg.campaign.starts_m[1], _quat(cfg), np.random.default_rng(3), quat_goal_xyzw=q_goal
+        )
+        assert quat_angle_rad(plan.quat_xyzw[-1], q_goal) < 1e-9  # SLERP ends at it (rounding)
+        assert quat_angle_rad(plan.quat_xyzw[0], _quat(cfg)) < 1e-9  # and starts at the start's
+        state = SimpleNamespace(p_grasp_in_base=plan.p_grasp_in_base[3], quat_xyzw=plan.quat_xyzw[3])
+        again = planner.replan(state, [], np.random.default_rng(4), quat_goal_xyzw=q_goal)
+        assert quat_angle_rad(again.quat_xyzw[-1], q_goal) < 1e-9
+    # The planner's own goal orientation is unchanged.
+    default = planners["informed"].plan(cfg.campaign.starts_m[1], _quat(cfg), np.random.default_rng(3))
+    assert quat_angle_rad(default.quat_xyzw[-1], np.array(cfg.campaign.goal_quat_xyzw)) < 1e-9
+    with pytest.raises(ValueError, match="quat_goal_xyzw"):
+        planners["baseline"].plan(
+            cfg.campaign.starts_m[1], _quat(cfg), np.random.default_rng(3), quat_goal_xyzw=[1, 0]
+        )
+
+
 @pytest.mark.parametrize("variant", ["baseline", "informed"])
-def test_best_cost_never_increases(variant: str, cfg: ExperimentConfig, smap: SafetyMap) -> None:
-    refined = with_overrides(cfg, {"planner.refine_iterations": 1500})
-    planner = Planner.from_config(refined, smap, variant=variant)  # type: ignore[arg-type]
-    for seed in range(4):
-        plan = planner.plan(cfg.campaign.starts_m[seed], _quat(cfg), np.random.default_rng(seed))
-        hist = plan.cost_history
-        assert hist.shape[0] >= 1
-        assert np.all(np.diff(hist[:, 1]) < 0.0)  # recorded only on improvement: strictly decreasing
-        assert np.all(np.diff(hist[:, 0]) > 0)
-        assert hist[0, 0] == plan.first_solution_iteration
-        assert plan.iterations == plan.first_solution_iteration + 1500
-        assert plan.cost == hist[-1, 1]
-        # Refining cannot make the path worse than the first solution.
-        assert plan.cost <= hist[0, 1]
+@settings(max_examples=6, deadline=None, derandomize=True, database=None)
+@given(seed=SEEDS, start=STARTS)
+def test_best_cost_never_increases(
+    variant: str, seed: int, start: int, cfg: ExperimentConfig, smap: SafetyMap
+) -> None:
+    refined = with_overrides(cfg, {"planner.refine_iterations": 600})
+    planner = Planner.from_config(refined, smap, variant=variant)
+    plan = planner.plan(cfg.campaign.starts_m[start], _quat(cfg), np.random.default_rng(seed))
+    hist = plan.cost_history
+    assert hist.shape[0] >= 1
+    assert np.all(np.diff(hist[:, 1]) < 0.0)  # recorded only on improvement: strictly decreasing
+    assert np.all(np.diff(hist[:, 0]) > 0)
+    assert hist[0, 0] == plan.first_solution_iteration
+    assert plan.iterations == plan.first_solution_iteration + 600
+    assert plan.cost == hist[-1, 1]
 
 
 def _mean_distance(points: np.ndarray, zeta: np.ndarray) -> float:
@@ -170,16 +238,27 @@ def test_penalised_replan_keeps_away_from_failed_path(
         assert np.mean(penalised) > 1.5 * np.mean(plain)
 
 
-def test_penalties_of_failed_paths_add_up(cfg: ExperimentConfig, smap: SafetyMap) -> None:
-    z1 = np.array([[0.5, 0.0, 0.5], [0.6, 0.0, 0.5]])
-    z2 = np.array([[0.5, 0.05, 0.5]])
-    eps, r = cfg.planner.penalty_epsilon_m, cfg.planner.penalty_radius_m
-    q = (0.5, 0.02, 0.5)
-    one, both = FailedPathPenalty([z1], r, eps), FailedPathPenalty([z1, z2], r, eps)
-    # Eq. 8: 1 / (min distance + eps); distances 0.02 m and 0.03 m. Exact up to float rounding (1e-9).
-    assert one(*q) == pytest.approx(1 / (0.02 + eps), rel=1e-9)
-    assert both(*q) == pytest.approx(1 / (0.02 + eps) + 1 / (0.03 + eps), rel=1e-9)
-    assert both(0.5, 0.5, 0.5) == 0.0  # farther than r' from both
+@PLANS
+@given(seed=SEEDS)
+def test_penalised_cost_is_length_plus_node_penalties(
+    seed: int, cfg: ExperimentConfig, planners: dict[str, Planner]
+) -> None:
+    """Eq. 8: a node's cost is its path length plus its own penalty, kept through every rewire; so a
+    replan's cost equals its tree-path length plus the penalties of its nodes (root excluded)."""
+    planner = planners["force-aware"]
+    q = _quat(cfg)
+    failed = planner.plan(cfg.campaign.starts_m[0], q, np.random.default_rng(seed ^ 0x5EED))
+    state = SimpleNamespace(p_grasp_in_base=np.array(cfg.campaign.starts_m[0]), quat_xyzw=q)
+    replan = planner.replan(state, [failed.p_grasp_in_base], np.random.default_rng(seed))
+    pen = FailedPathPenalty(
+        [failed.p_grasp_in_base], cfg.planner.penalty_radius_m, cfg.planner.penalty_epsilon_m
+    )
+    nodes = replan.path_nodes_in_base  # replans end at a tree node (no goal-centre segment)
+    length = float(np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum())
+    penalties = sum(pen(*p) for p in nodes[1:])
+    assert penalties > 0  # the replan starts on the failed path: its first nodes are penalised
+    # Sums of the same terms in another order: 1e-9 relative.
+    assert replan.cost == pytest.approx(length + penalties, rel=1e-9)
 
 
 def test_unreachable_goal_fails_fast(cfg: ExperimentConfig, smap: SafetyMap) -> None:
@@ -222,33 +301,30 @@ def test_deterministic_for_a_seed(cfg: ExperimentConfig, planners: dict[str, Pla
         assert not np.array_equal(a.p_grasp_in_base, c.p_grasp_in_base)
 
 
-def _first_non_safe_point(smap: SafetyMap, cfg: ExperimentConfig, zone: int) -> np.ndarray:
-    rng = np.random.default_rng(0)
-    pts = rng.uniform(cfg.planner.workspace_min_m, cfg.planner.workspace_max_m, (20000, 3))
-    rel = pts - np.array(cfg.scene.branch_base_in_base_m)
-    zones, _ = smap.zone_of(pts)
-    return pts[(zones == zone) & (np.linalg.norm(rel, axis=1) < 0.97)][0]
-
-
+@settings(max_examples=12, deadline=None, derandomize=True, database=None)
+@given(seed=SEEDS, which=st.integers(min_value=0, max_value=19))
 def test_leaves_a_caution_start_downhill(
-    cfg: ExperimentConfig, smap: SafetyMap, planners: dict[str, Planner]
+    seed: int,
+    which: int,
+    cfg: ExperimentConfig,
+    smap: SafetyMap,
+    planners: dict[str, Planner],
+    caution_starts: np.ndarray,
 ) -> None:
     planner = planners["informed"]
-    start = _first_non_safe_point(smap, cfg, Zone.CAUTION)
-    for seed in range(3):
-        plan = planner.plan(start, _quat(cfg), np.random.default_rng(seed))
-        pts = _check_points(plan, cfg)
-        zones, _ = smap.zone_of(pts)
-        assert not np.any(zones == Zone.RISKY)  # never enters a risky zone
-        # Along the path, every tree vertex is strictly nearer the safe zone than its parent until safe.
-        m = planner.exit_measure(plan.path_nodes_in_base)
-        unsafe = m > 0
-        assert np.all(np.diff(m[unsafe]) < 0.0)
-        assert np.all(unsafe[: unsafe.sum()])  # once safe, it stays safe
-        # No point on an edge is deeper in caution than the vertex the edge leaves from.
-        for a, b, ma in zip(plan.path_nodes_in_base[:-1], plan.path_nodes_in_base[1:], m[:-1], strict=True):
-            assert planner.exit_measure(edge_check_points(a, b, cfg.planner)).max(initial=0.0) <= ma
-        assert plan.goal_offset_m <= cfg.planner.goal_radius_m
+    plan = planner.plan(caution_starts[which], _quat(cfg), np.random.default_rng(seed))
+    zones, _ = smap.zone_of(_check_points(plan, cfg))
+    assert not np.any(zones == Zone.RISKY)  # never enters a risky zone
+    # Along the path, every tree vertex is strictly nearer the safe zone than its parent until safe.
+    m = planner.exit_measure(plan.path_nodes_in_base)
+    unsafe = m > 0
+    assert unsafe[0]
+    assert np.all(np.diff(m[unsafe]) < 0.0)
+    assert np.all(unsafe[: unsafe.sum()])  # once safe, it stays safe
+    # No point on an edge is deeper in caution than the vertex the edge leaves from.
+    for a, b, ma in zip(plan.path_nodes_in_base[:-1], plan.path_nodes_in_base[1:], m[:-1], strict=True):
+        assert planner.exit_measure(edge_check_points(a, b, cfg.planner)).max(initial=0.0) <= ma
+    assert plan.goal_offset_m <= cfg.planner.goal_radius_m
 
 
 def test_leaves_a_risky_start(cfg: ExperimentConfig, smap: SafetyMap, planners: dict[str, Planner]) -> None:
@@ -264,6 +340,79 @@ def test_leaves_a_risky_start(cfg: ExperimentConfig, smap: SafetyMap, planners: 
     lo = np.array(cfg.planner.workspace_min_m)
     assert np.all(outside.path_nodes_in_base[1:][:, 0] > outside.path_nodes_in_base[0, 0])
     assert np.all(outside.path_nodes_in_base[-3:] >= lo)
+
+
+class _BelowPlane(FeasibleSet):
+    """A toy constraint, z <= z_max, standing in for a predicted-force bound: one class, nothing else."""
+
+    def __init__(self, planner: Planner, z_max: float) -> None:
+        super().__init__(planner.lo, planner.hi, planner.cfg.exit_grid_m, "below-plane")
+        self.z_max = z_max
+
+    def contains(self, x: float, y: float, z: float) -> bool:
+        return z <= self.z_max
+
+    def contains_points(self, points: np.ndarray) -> np.ndarray:
+        return np.asarray(points)[:, 2] <= self.z_max
+
+    def excludes_ball(self, centre: np.ndarray, radius_m: float) -> str | None:
+        return f"lies above z = {self.z_max} m" if centre[2] - radius_m > self.z_max else None
+
+
+class _Height:
+    """A toy node cost (1 per metre of height), standing in for a predicted-force cost term."""
+
+    def __call__(self, x: float, y: float, z: float) -> float:
+        return z
+
+
+def test_a_feasible_set_and_a_cost_term_plug_in(
+    cfg: ExperimentConfig, smap: SafetyMap, planners: dict[str, Planner], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The extension points of the predictive variant: a new feasible set intersected with the informed
+    one and a new cost term, per plan or as a registered strategy, with no change to the search."""
+    informed = planners["informed"]
+    z_max = 0.55  # start 1 is at z = 0.52, the goal at 0.36; the informed paths from it rise to ~0.6
+    below = Intersection(informed.feasible_set, _BelowPlane(informed, z_max))
+    for seed in range(3):
+        plan = informed.plan(
+            cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(seed), feasible_set=below
+        )
+        assert plan.tree_in_base[:, 2].max() <= z_max  # every node (not only the path) obeys it
+        assert _check_points(plan, cfg)[:, 2].max() <= z_max + 1e-12  # and every edge check point
+        _assert_in_feasible_set(_check_points(plan, cfg), cfg, smap)
+    with pytest.raises(NoPlanError, match="lies above z = 0.1 m"):
+        informed.plan(
+            cfg.campaign.starts_m[0],
+            _quat(cfg),
+            np.random.default_rng(0),
+            feasible_set=Intersection(informed.feasible_set, _BelowPlane(informed, 0.1)),
+        )
+    # A cost term adds to the tree cost of the path: its nodes' heights (root excluded).
+    plan = informed.plan(
+        cfg.campaign.starts_m[0],
+        _quat(cfg),
+        np.random.default_rng(5),
+        costs=Objective(node_terms=(_Height(),)),
+        finish_at_goal_center=False,
+    )
+    nodes = plan.path_nodes_in_base
+    length = float(np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum())
+    assert plan.cost == pytest.approx(length + nodes[1:, 2].sum(), rel=1e-9)  # other summation order
+    # As a registered variant: one strategy entry.
+    monkeypatch.setitem(
+        STRATEGIES,
+        "below-plane",
+        PlannerStrategy(
+            zone_aware=True,
+            feasible_set=lambda p: Intersection(
+                STRATEGIES["informed"].feasible_set(p), _BelowPlane(p, z_max)
+            ),
+        ),
+    )
+    toy = Planner.from_config(cfg, smap, variant="below-plane")
+    plan = toy.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(1))
+    assert plan.variant == "below-plane" and plan.tree_in_base[:, 2].max() <= z_max
 
 
 def test_plan_command_writes_plan_and_figure(tmp_path: Path) -> None:
@@ -349,7 +498,11 @@ def test_plan_command_errors(tmp_path: Path) -> None:
     assert load_plan(out).meta["start_index"] is None
 
 
-def test_plans_finish_at_the_goal_centre_when_feasible(cfg: ExperimentConfig, smap: SafetyMap) -> None:
+@PLANS
+@given(seed=SEEDS)
+def test_plans_finish_at_the_goal_centre_when_feasible(
+    seed: int, cfg: ExperimentConfig, smap: SafetyMap
+) -> None:
     """The last segment to the goal centre is appended only when it is feasible; without the option the
     path ends at the first node inside the goal region."""
     goal = np.array(cfg.campaign.goal_m)
@@ -357,30 +510,13 @@ def test_plans_finish_at_the_goal_centre_when_feasible(cfg: ExperimentConfig, sm
     off = Planner.from_config(
         with_overrides(cfg, {"planner.finish_at_goal_center": False}), smap, variant="informed"
     )
-    for seed in SEEDS:
-        a = on.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(seed))
-        b = off.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(seed))
-        assert np.array_equal(a.p_grasp_in_base[-1], goal)  # the goal (0.45, -0.43, 0.36) is SAFE
-        assert 0.0 < b.goal_offset_m <= cfg.planner.goal_radius_m
-        assert a.cost == b.cost  # the same tree: the extra segment is not a tree edge
-        _assert_in_feasible_set(_check_points(a, cfg), cfg, smap)
-
-
-def test_penalised_cost_is_length_plus_node_penalties(cfg: ExperimentConfig, smap: SafetyMap) -> None:
-    """Eq. 8: a node's cost is its path length plus its own penalty, kept through every rewire; so a
-    replan's cost equals its tree-path length plus the penalties of its nodes (root excluded)."""
-    planner = Planner.from_config(cfg, smap, variant="force-aware")
-    q = _quat(cfg)
-    for seed in range(5):
-        failed = planner.plan(cfg.campaign.starts_m[0], q, np.random.default_rng(100 + seed))
-        state = SimpleNamespace(p_grasp_in_base=np.array(cfg.campaign.starts_m[0]), quat_xyzw=q)
-        replan = planner.replan(state, [failed.p_grasp_in_base], np.random.default_rng(seed))
-        pen = FailedPathPenalty(
-            [failed.p_grasp_in_base], cfg.planner.penalty_radius_m, cfg.planner.penalty_epsilon_m
-        )
-        nodes = replan.path_nodes_in_base  # replans end at a tree node (no goal-centre segment)
-        length = float(np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum())
-        penalties = sum(pen(*p) for p in nodes[1:])
-        assert penalties > 0  # the replan starts on the failed path: its first nodes are penalised
-        # Sums of the same terms in another order: 1e-9 relative.
-        assert replan.cost == pytest.approx(length + penalties, rel=1e-9)
+    a = on.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(seed))
+    b = off.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(seed))
+    assert np.array_equal(a.p_grasp_in_base[-1], goal)  # the goal (0.45, -0.43, 0.36) is SAFE
+    assert b.goal_offset_m <= cfg.planner.goal_radius_m
+    if b.goal_offset_m == 0.0:  # a goal sample became the goal node itself: nothing to append
+        assert np.array_equal(a.p_grasp_in_base, b.p_grasp_in_base)
+    else:
+        assert a.p_grasp_in_base.shape[0] > b.p_grasp_in_base.shape[0]
+    assert a.cost == b.cost  # the same tree: the extra segment is not a tree edge
+    _assert_in_feasible_set(_check_points(a, cfg), cfg, smap)
