@@ -2,16 +2,20 @@
 
 Both plan the grasp point in the workspace box of the config (no obstacles: the paper's baseline), from a
 campaign start to the campaign goal, steer range = ``planner.step_m`` (0.05 m), goal = ball of radius
-``planner.goal_radius_m`` around the goal (OMPL: ``GoalState`` with that threshold), path-length objective,
-goal bias ``planner.goal_bias`` (OMPL's default is the same 0.05), for the same wall-time budget per seed.
-OMPL keeps its defaults otherwise (k-nearest rewiring, rewire factor 1.1); branchbench uses its radius
-``planner.neighbour_radius_m``.
+``planner.goal_radius_m`` around the goal (OMPL: ``GoalState`` with that threshold; branchbench's
+``planner.goal_margin_m``, a servo tolerance that shrinks the ball the search accepts, is set to 0 so that
+both accept the same ball), path-length objective, goal bias ``planner.goal_bias`` (OMPL's default is the
+same 0.05), for the same wall-time budget per seed. OMPL keeps its defaults otherwise (k-nearest rewiring,
+rewire factor 1.1); branchbench uses its radius ``planner.neighbour_radius_m``.
 
 Two measurements, each planner's runs interleaved with the other's:
 
 A. time to the first solution, over many short runs that stop there (OMPL: polled by the termination
-   condition, which OMPL evaluates once per iteration; branchbench: recorded by the search, with
-   ``refine = 0`` as in ``configs/paper.toml``), and the iteration at which it came;
+   condition, a Python callback that OMPL evaluates once per iteration, about 0.2-0.5 us of its ~5 us per
+   iteration; branchbench: recorded by the search, with ``refine = 0`` as in ``configs/paper.toml``), the
+   iteration at which it came, and the time per iteration up to it. The iterations needed vary about 4x
+   between seeds, so the median of 50 runs moves by +-15 % with the seeds drawn; 500 runs (the default)
+   bring that to a few per cent;
 B. iterations per second and final path cost (length of the path to the best goal node) after the full
    wall budget, over several seeds.
 
@@ -115,7 +119,12 @@ def run_branchbench(planner: Planner, start, quat, seed: int) -> dict[str, float
 
 
 def _median(rows: list[dict[str, float]], key: str) -> float:
-    vals = [r["iterations"] / r["wall_s"] if key == "rate" else r[key] for r in rows]
+    if key == "rate":
+        vals = [r["iterations"] / r["wall_s"] for r in rows]
+    elif key == "per_it":
+        vals = [r["first_s"] / r["first_it"] for r in rows]
+    else:
+        vals = [r[key] for r in rows]
     finite = [v for v in vals if math.isfinite(v)]
     return statistics.median(finite) if finite else math.nan
 
@@ -126,13 +135,16 @@ def main() -> None:
     ap.add_argument("--start", type=int, default=1, help="1-based index into campaign.starts_m")
     ap.add_argument("--budget", type=float, default=1.0, help="wall time per run and planner [s]")
     ap.add_argument("--seeds", type=int, default=10, help="runs of each planner for the full budget")
-    ap.add_argument("--first-runs", type=int, default=50, help="runs of each planner to the first solution")
+    ap.add_argument("--first-runs", type=int, default=500, help="runs of each planner to the first solution")
     args = ap.parse_args()
     ob, og, ou = _import_ompl()
     ou.setLogLevel(ou.LOG_WARN)
     ou.RNG.setSeed(12345)  # once per process: OMPL refuses to re-seed after sampling started
 
-    base = with_overrides(load_config(args.config), {"planner.variant": "baseline"})
+    # The same goal ball for both: no servo margin inside branchbench's.
+    base = with_overrides(
+        load_config(args.config), {"planner.variant": "baseline", "planner.goal_margin_m": 0.0}
+    )
     pc = base.planner
     timed = with_overrides(
         base,
@@ -188,11 +200,12 @@ def main() -> None:
             f"{_median(rows[name], 'rate'):>8.0f} {_median(rows[name], 'cost'):>8.4f}"
         )
     ratio_first = _median(fa["branchbench"], "first_s") / _median(fa["ompl"], "first_s")
+    ratio_per_it = _median(fa["branchbench"], "per_it") / _median(fa["ompl"], "per_it")
     ratio_rate = _median(rows["branchbench"], "rate") / _median(rows["ompl"], "rate")
     ratio_cost = _median(rows["branchbench"], "cost") / _median(rows["ompl"], "cost")
     print(
-        f"\nbranchbench / OMPL: time to first solution {ratio_first:.2f} (target <= 2), "
-        f"iterations/s {ratio_rate:.2f}, final cost {ratio_cost:.3f} (target <= 1.05)"
+        f"\nbranchbench / OMPL: time to first solution {ratio_first:.2f} (target <= 2; per iteration "
+        f"{ratio_per_it:.2f}), iterations/s {ratio_rate:.2f}, final cost {ratio_cost:.3f} (target <= 1.05)"
     )
     sys.stdout.flush()
     # nanobind reports OMPL's Python-side reference cycles at interpreter exit; they are harmless here.
