@@ -4,17 +4,18 @@
 from its parts, the way OMPL passes a planner its sampler, validity checker, objective and nearest-neighbour
 structure:
 
-=============================  =============================================================================
-:mod:`~branchbench.rrt_star`      the loop, Algorithm 1: sample, nearest, steer, node test, choose parent,
-                                  add, rewire, goal; :class:`~branchbench.rrt_star.Termination`
-:mod:`~branchbench.rrt_tree`      node storage, rewiring and cost propagation
-:mod:`~branchbench.spatial_index` exact nearest and radius-r queries (scan, then a spatial hash)
-:mod:`~branchbench.feasible_sets` the box, reach + half-space + SAFE zone, their intersection; the growth
-                                  rules (stay inside; leave an infeasible start downhill)
-:mod:`~branchbench.cost_terms`    path length, the Eq. 8 penalty of failed paths, node and edge term slots
-:mod:`~branchbench.sampling`      goal-biased uniform samples of the feasible set, in fixed batches
-:mod:`~branchbench.edge_points`   where edges are checked and waypoints placed (the same points)
-=============================  =============================================================================
+* :mod:`branchbench.rrt_star`: the loop, Algorithm 1 (sample, nearest, steer, node test, choose parent,
+  add, rewire, goal), the goal ball and the termination rule;
+* :mod:`branchbench.rrt_tree`: node storage, rewiring and cost propagation;
+* :mod:`branchbench.spatial_index`: exact nearest and radius-r queries (a scan, then a spatial hash);
+* :mod:`branchbench.feasible_sets`: the box, reach + half-space + SAFE zone, their intersection, and the
+  growth rules (stay inside; leave an infeasible start downhill);
+* :mod:`branchbench.cost_terms`: path length, the Eq. 8 penalty of failed paths, node and edge terms;
+* :mod:`branchbench.sampling`: goal-biased uniform samples of the feasible set, in fixed batches;
+* :mod:`branchbench.edge_points`: where edges are checked and waypoints placed (the same points).
+
+A variant is one :data:`STRATEGIES` entry (its feasible set and objective); a set or cost term that changes
+between plans is passed to :meth:`Planner.plan` (``feasible_set=``, ``costs=``). Neither touches the loop.
 
 The tree grows in task space: sample, nearest node, steer by ``step_m`` (the paper's dq), validity check of
 the new node and its edges (at ``edge_resolution_m``), cheapest parent among the nodes within
