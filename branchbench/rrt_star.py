@@ -11,7 +11,8 @@ index (:mod:`branchbench.spatial_index`). Per iteration it calls, in this order:
 3. the objective's node terms (if any); ``tree.add``; the index's ``insert``; the rule's ``added`` (if set);
 4. the objective's edge terms for the rewires (if any); the rule's ``rewire_edges_ok(tree, new, targets)``
    (if the rule checks edges and a neighbour would get cheaper); ``tree.rewire`` for each;
-5. the goal's ``contains(x, y, z)``; the termination rule's ``done(it, first_it, first_t)``.
+5. the goal test (inline); the termination rule's ``done(it, first_it, first_t)`` once a solution exists
+   or a time budget is set (the iteration budget is tested inline).
 
 Speed: the loop runs 10^4 times per second, so the methods it calls every iteration are bound to locals
 once, and the tree's lists are read directly (they are only appended to or updated in place). The random
@@ -37,23 +38,18 @@ from branchbench.spatial_index import SpatialIndex
 class GoalBall:
     """The goal region the search accepts: the ball of ``radius_m`` around ``centre`` (3,) [m].
 
-    Attributes:
-        contains: ``contains(x, y, z) -> bool`` (a closure: the search calls it every iteration).
+    The loop tests membership inline, ``|q - centre|^2 <= radius2`` in Python floats, every iteration.
     """
-
-    contains: Callable[[float, float, float], bool]
 
     def __init__(self, centre: np.ndarray, radius_m: float) -> None:
         self.centre = np.array(centre, dtype=float)
         self.radius_m = float(radius_m)
+        self.radius2 = self.radius_m**2
+
+    def contains(self, x: float, y: float, z: float) -> bool:
         cx, cy, cz = self.centre.tolist()
-        r2 = self.radius_m**2
-
-        def contains(x: float, y: float, z: float) -> bool:
-            dx, dy, dz = x - cx, y - cy, z - cz
-            return dx * dx + dy * dy + dz * dz <= r2
-
-        self.contains = contains
+        dx, dy, dz = x - cx, y - cy, z - cz
+        return dx * dx + dy * dy + dz * dz <= self.radius2
 
 
 @dataclass(frozen=True)
@@ -146,14 +142,18 @@ def rrt_star(
     node_ok, checks_edges, added = rule.node_ok, rule.checks_edges, rule.added
     node_cost = objective.node_cost if objective.node_terms else None
     edge_cost = objective.edge_cost if objective.edge_terms else None
-    in_goal, done = goal.contains, stop.checker(t0)
+    done, max_it = stop.checker(t0), stop.max_iterations
+    clocked = stop.max_time_s is not None  # before the first solution only a time budget can stop early
+    (gx, gy, gz), goal_r2 = goal.centre.tolist(), goal.radius2
     sqrt, step2 = math.sqrt, step_m * step_m
     it, first_it, first_t = 0, -1, math.nan
     best, best_node = math.inf, -1
     goal_nodes: list[int] = []
     history: list[tuple[int, float]] = []
 
-    while not done(it, first_it, first_t):  # 2: for i = 1 to N (or the time budget)
+    while it < max_it:  # 2: for i = 1 to N
+        if (first_it >= 0 or clocked) and done(it, first_it, first_t):  # refined enough, or out of time
+            break
         it += 1
         qx, qy, qz = next(samples)  # 3: sample q_rand obeying the branch constraints
         i_near, d2 = nearest(qx, qy, qz)  # 4: q_near, the nearest node
@@ -216,7 +216,8 @@ def rrt_star(
                 rewire(j, new, c_j)
 
         # 12: Path(T, G): the cheapest goal node so far (rewiring may lower any goal node's cost)
-        if in_goal(qx, qy, qz):
+        dx, dy, dz = qx - gx, qy - gy, qz - gz
+        if dx * dx + dy * dy + dz * dz <= goal_r2:  # q_new in the goal region G
             goal_nodes.append(new)
             if first_it < 0:
                 first_it, first_t = it, time.perf_counter() - t0
