@@ -137,6 +137,7 @@ def rrt_star(
     t0 = time.perf_counter() if started_s is None else started_s
     tree = Tree(start, capacity)  # 1: initialise the tree T with the start
     index = SpatialIndex(tree, radius_m, origin)
+    # Everything the loop touches, bound once (see the module docstring: attribute lookups would cost).
     xs, ys, zs, cost, own = tree.xs, tree.ys, tree.zs, tree.cost, tree.own
     nearest, near, insert, add, rewire = index.nearest, index.near, index.insert, tree.add, tree.rewire
     node_ok, checks_edges, added = rule.node_ok, rule.checks_edges, rule.added
