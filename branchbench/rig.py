@@ -46,13 +46,22 @@ class TrialRig:
         # A task with no natural pose (a start or the goal out of the branch's reach) is no reason to stop a
         # campaign: every trial of it is recorded with the reason (no-plan for the goal, error otherwise).
         self.task_error: BranchbenchError | None = None
+        self._task: TaskGeometry | None = None
         try:
-            self.task: TaskGeometry = build_task(cfg, self.model)
+            self._task = build_task(cfg, self.model)
         except BranchbenchError as err:
             self.task_error = err
         self._maps: dict[tuple[float, ...], SafetyMap] = {}
         self._planners: dict[tuple[str, tuple[float, ...]], Planner] = {}
         self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
+
+    @property
+    def task(self) -> TaskGeometry:
+        """The task geometry; raises the error that made it impossible (a start or goal out of reach)."""
+        if self._task is None:
+            assert self.task_error is not None
+            raise self.task_error
+        return self._task
 
     def _map_key(self, start_task: StartTask) -> tuple[float, ...]:
         if self.cfg.model.rest != "start":

@@ -86,7 +86,9 @@ def main() -> None:
     if diff:
         print(f"{args.trials}: {len(diff)} differences in {n} rows (rtol {args.rtol:g})")
         sys.exit(1)
-    print(f"{args.trials}: {n} rows reproduce the committed ones (outcomes, replans; numbers to {args.rtol:g})")
+    print(
+        f"{args.trials}: {n} rows reproduce the committed ones (outcomes, replans; numbers to {args.rtol:g})"
+    )
 
 
 if __name__ == "__main__":
