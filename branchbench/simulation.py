@@ -464,9 +464,9 @@ class Simulation:
         Ends with status ``done`` (last waypoint reached), ``goal`` (the grasp point entered the goal region
         with the branch held: the arm stops there), ``force`` (``force_stop`` fired), ``slip`` (grasp force
         above ``branch.slip_force_n``; ``branch.slip_record_s`` more is simulated with the arm still, to
-        record the force drop), ``timeout`` (``time_limit_s`` of simulated time in this call, or a waypoint
-        time-out), ``stuck`` (no progress towards a waypoint for ``servo.stuck_time_s``) or ``error``
-        (MuJoCo warning; the reason names it).
+        record the force drop), ``timeout`` (``time_limit_s`` of simulated time in this call), ``stuck`` (no
+        progress towards a waypoint for ``servo.stuck_time_s``, or a waypoint not reached in
+        ``servo.waypoint_timeout_s``) or ``error`` (MuJoCo warning; the reason names it).
 
         Args:
             p_grasp_in_base: Grasp-point waypoints (n, 3) [m].
@@ -582,7 +582,8 @@ class _FollowRun:
                 "stuck": f"no progress to waypoint {i} in {sc.stuck_time_s}s",
                 "timeout": f"waypoint {i} not reached in {sc.waypoint_timeout_s} s",
             }[st]
-            return _Stop(st, reason)
+            # A waypoint time-out is the servo's failure (stuck), not the call's time budget (timeout).
+            return _Stop("done" if st == "done" else "stuck", reason)
         d.ctrl[ids.arm_actuators] = sim.servo.q_cmd
         self.next_ctrl += sim.steps_per_control
         return None

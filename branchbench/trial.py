@@ -381,9 +381,7 @@ class _TrialRun:
         return True
 
     def _failure(self, res: FollowResult) -> tuple[str, str]:
-        if res.status == "timeout" and self._remaining_s() > 1e-9:
-            return "stuck", res.reason  # a waypoint time-out, not the trial's time limit
-        if res.status == "timeout":
+        if res.status == "timeout":  # the follow's budget was what the trial's time limit left
             return "timeout", f"trial time limit {self.cfg.campaign.time_limit_s} s (motion + planning)"
         outcome = {"slip": "slip", "stuck": "stuck"}.get(res.status, "error")
         return outcome, res.reason

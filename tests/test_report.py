@@ -182,6 +182,7 @@ def test_report_writes_every_output(report, run_dir: Path) -> None:
         "peak_force.png",
         "replanned_paths.png",
         "paths.png",
+        "model_vs_sim.png",
         "summary.md",
     }
     assert report.source == "trials.csv" and report.n_trials == 18 and report.notes == ()

@@ -29,7 +29,9 @@ def test_composition(scene, cfg) -> None:
     assert m.nflex == 1
     # A vertex sits exactly at the grasp arc length L (float round-off only).
     assert geo.arc_length_m[geo.grasp_vertex] == pytest.approx(cfg.branch.grasp_arc_length_m, abs=1e-12)
-    assert geo.n_vertices == cfg.branch.segments + 1 + 2  # 0.10 m of tip at 0.05 m edges
+    # The free tip takes edges of the same length: 0.10 m at L / segments = 3.3 cm is 3 edges.
+    n_tip = round(cfg.branch.tip_length_m / (cfg.branch.grasp_arc_length_m / cfg.branch.segments))
+    assert n_tip == 3 and geo.n_vertices == cfg.branch.segments + 1 + n_tip
     # The first edge is clamped: vertices 0 and 1 have no bodies of their own.
     assert (scene.ids.vertex_body[:2] == -1).all() and (scene.ids.vertex_body[2:] >= 0).all()
     # Actuator torque limits are the URDF efforts (150 N m shoulder/elbow, 28 N m wrists).
