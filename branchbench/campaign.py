@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from branchbench import variants as variant_registry
 from branchbench.atomic import atomic_path
 from branchbench.config import ExperimentConfig
 from branchbench.errors import BranchbenchError, ConfigError, DiskFullError, OutputPathError
@@ -34,7 +35,7 @@ from branchbench.run_dir import (
     row_key,
     write_rows,
 )
-from branchbench.trial import OUTCOMES, VARIANT_INDEX, TrialResult, TrialSpec, trial_seed
+from branchbench.trial import OUTCOMES, TrialResult, TrialSpec, trial_seed
 
 __all__ = ["MCAP_DIR", "RUN_JSON", "TRIALS_CSV", "CampaignSummary", "run_campaign", "run_one", "trial_specs"]
 
@@ -52,8 +53,9 @@ def trial_specs(
     c = cfg.campaign
     variants = list(variants or c.variants)
     for v in variants:
-        if v not in VARIANT_INDEX:
-            raise ConfigError(f"--variants: unknown variant {v!r} (valid: {', '.join(VARIANT_INDEX)})")
+        if v not in variant_registry.registry():
+            names = ", ".join(variant_registry.names())
+            raise ConfigError(f"--variants: unknown variant {v!r} (valid: {names})")
     n_starts = len(c.starts_m)
     starts = list(starts or range(1, n_starts + 1))
     for s in starts:
@@ -248,8 +250,11 @@ def _prebuild_cache(cfg: ExperimentConfig) -> None:
 
     rig = TrialRig(cfg)
     if rig.task_error is None:
+        predicts = any(variant_registry.get(v).predicts_force for v in cfg.campaign.variants)
         for start_task in rig.task.starts:
             rig.safety_map(start_task)
+            if predicts:  # the rest-aware map of each start's branch
+                rig.force_field(start_task)
 
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:

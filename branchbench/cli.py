@@ -334,7 +334,9 @@ def plan_cmd(
             meta=meta,
         )
         save_plan(out, pf)
-        zone_aware = result.variant != "baseline"
+        from branchbench import variants
+
+        zone_aware = variants.get(result.variant).zone_aware
         plan_figure(
             result,
             fig_path,

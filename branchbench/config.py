@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -41,8 +42,19 @@ MAX_EXTENDS_DEPTH = 16
 MAX_EXIT_GRID_POINTS = 5_000_000
 """Upper bound on the planner's feasible-point grid (workspace box / ``exit_grid_m``), ~120 MB of points."""
 
-VariantName = Literal["baseline", "informed", "force-aware"]
-VARIANTS: tuple[VariantName, ...] = ("baseline", "informed", "force-aware")
+
+def _registered_variant(name: str) -> str:
+    """A planner variant the registry knows (:mod:`branchbench.variants`; plugins included)."""
+    from branchbench import variants
+
+    if name not in variants.registry():
+        raise ValueError(f"unknown planner variant {name!r} (valid: {', '.join(variants.names())})")
+    return name
+
+
+VariantName = Annotated[str, AfterValidator(_registered_variant)]
+#: The variants a campaign runs by default: the paper's three and the predictive one, paired on seeds.
+VARIANTS: tuple[str, ...] = ("baseline", "informed", "force-aware", "predictive")
 
 
 class _Section(BaseModel):
@@ -199,9 +211,7 @@ class SafetyMapConfig(_Section):
 class PlannerConfig(_Section):
     """Task-space RRT* over the grasp point position."""
 
-    variant: Literal["baseline", "informed", "force-aware"] = Field(
-        "force-aware", description="Planner variant."
-    )
+    variant: VariantName = Field("force-aware", description="Planner variant.")
     step_m: float = Field(0.05, ge=1e-3, le=1.0, description="Steer step dq [m].")
     neighbour_radius_m: float = Field(0.1, gt=0, description="Choose-parent / rewire radius r [m].")
     goal_radius_m: float = Field(0.05, gt=0, description="Goal region radius R [m].")

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from branchbench import variants
 from branchbench.atomic import atomic_path, check_output_path, ensure_dir, write_text
 from branchbench.config import ExperimentConfig
 from branchbench.errors import ConfigError, SimulationError
@@ -193,7 +194,8 @@ def execute_closed_loop(
 ) -> ExecuteOutputs:
     """Follow ``plan`` with force-aware replanning (``execute --replan``): one closed-loop trial.
 
-    The plan is followed first; when the force test trips the planner (variant ``force-aware``) replans from
+    The plan is followed first; when the force test trips the planner (``planner.variant``, which must
+    replan: force-aware by default) replans from
     the current grasp pose away from every failed path, exactly as in a campaign trial (:mod:`trial`).
     ``seed`` seeds the sensor noise and the planner (default ``campaign.seed``).
     """
@@ -205,9 +207,15 @@ def execute_closed_loop(
     wall0 = time.perf_counter()
     rig = TrialRig(cfg)
     start_task = rig.start_task(start_index, None if start_index else start)
-    planner = rig.planner("force-aware", start_task)
+    variant = cfg.planner.variant
+    if not variants.get(variant).replans:
+        raise ConfigError(
+            f"execute --replan: variant {variant!r} does not replan; use force-aware or predictive "
+            "(--set planner.variant=...)"
+        )
+    planner = rig.planner(variant, start_task)
     sim = rig.simulation(start_task)
-    spec = TrialSpec("force-aware", start_index or 0, 1, seed)
+    spec = TrialSpec(variant, start_index or 0, 1, seed)
     mcap_path = out_dir / "trial.mcap"
     with atomic_path(mcap_path) as tmp, mlog.TrialLog(tmp) as log:
         log.write_metadata("config", {"digest": cfg.digest(), "seed": str(seed)})

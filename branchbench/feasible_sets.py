@@ -332,6 +332,12 @@ class Intersection(FeasibleSet):
                 return why
         return None
 
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """The sum of the parts' measures: 0 exactly in every part, and falling as the point nears the parts
+        (what the downhill exit needs); each part's own, so no grid is built for a set made per plan."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        return np.sum([part.distance(p) for part in self.parts], axis=0)
+
 
 # ----------------------------------------------------------------------------------------- growth rules
 

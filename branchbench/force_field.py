@@ -19,6 +19,7 @@ corner predicts NaN, which callers treat as out of bounds.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,6 +70,11 @@ class ForceField:
         self._n = (nr - 1, nz - 1)
         self._force = np.asarray(dense.force_hat, dtype=float)  # (nr, nz, 2) [-]
         self._theta = model.tip_angles_rad(np.asarray(dense.coeffs, dtype=float))  # (nr, nz) [rad]
+        # Python lists for the scalar path (the planner's per-node test): numpy's per-call cost dominates.
+        self._dense = dense
+        self._f_list = self._force.tolist()
+        self._t_list = self._theta.tolist()
+        self._per_axis = threshold_mode == "per_axis"
 
     def predict(self, points_in_base: np.ndarray) -> FieldPrediction:
         """Natural orientation, sensor-frame force per EI and its level at grasp points (n, 3) [m]."""
@@ -102,3 +108,59 @@ class ForceField:
         f = sum(wk[:, None] * F[i, j] for wk, (i, j) in zip(w, corners, strict=True))
         theta = sum(wk * T[i, j] for wk, (i, j) in zip(w, corners, strict=True))
         return np.asarray(f, dtype=float), np.asarray(theta, dtype=float)
+
+    def warm_starts(self, points_in_base: np.ndarray) -> np.ndarray:
+        """The stored shape nearest each grasp point (n, 1, m): a warm start for exact solves there."""
+        p = np.asarray(points_in_base, dtype=float).reshape(-1, 3)
+        d = p - self.base
+        i, j = self._dense.nearest_index(np.hypot(d[:, 0], d[:, 1]) / self.length_m, d[:, 2] / self.length_m)
+        return np.asarray(self._dense.coeffs)[i, j][:, None, :]
+
+    def level_over_EI_at(self, x: float, y: float, z: float) -> float:
+        """:attr:`FieldPrediction.level_over_EI` of one point, in Python floats (a few microseconds); NaN
+        where the map has no solution. Equal to :meth:`predict` to rounding."""
+        bx, by, bz = self.base.tolist()
+        dx, dy, dz = x - bx, y - by, z - bz
+        r = math.sqrt(dx * dx + dy * dy)
+        L = self.length_m
+        rh, zh = r / L, dz / L
+        if rh * rh + zh * zh > 1.0:
+            return math.nan
+        ex, ey = (dx / r, dy / r) if r > 1e-12 else (1.0, 0.0)
+        fr_hat, fz_hat, theta = self._bilinear_one(rh, zh)
+        if theta != theta:  # NaN: an unsolved corner
+            return math.nan
+        inv = 1.0 / (L * L)
+        f = (fr_hat * ex * inv, fr_hat * ey * inv, fz_hat * inv)  # base frame [1/m^2]
+        c, s = math.cos(theta), math.sin(theta)
+        t = (c * ex, c * ey, s)  # tangent
+        hx, hy = (x, y) if x * x + y * y > 1e-18 else (1.0, 0.0)
+        ht = hx * t[0] + hy * t[1]
+        zx, zy, zz = hx - ht * t[0], hy - ht * t[1], -ht * t[2]
+        n = math.sqrt(zx * zx + zy * zy + zz * zz)
+        if n < 1e-6:  # tangent along the hint: approach from above (as grasp_rotations)
+            zx, zy, zz = -t[2] * t[0], -t[2] * t[1], -1.0 - t[2] * t[2]
+            n = math.sqrt(zx * zx + zy * zy + zz * zz)
+        zx, zy, zz = zx / n, zy / n, zz / n
+        xx, xy, xz = -t[0], -t[1], -t[2]
+        yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx  # y = z x x
+        fx = xx * f[0] + xy * f[1] + xz * f[2]
+        fy = yx * f[0] + yy * f[1] + yz * f[2]
+        fz = zx * f[0] + zy * f[1] + zz * f[2]
+        if self._per_axis:
+            return max(abs(fx), abs(fy), abs(fz))
+        return math.sqrt(fx * fx + fy * fy + fz * fz)
+
+    def _bilinear_one(self, rh: float, zh: float) -> tuple[float, float, float]:
+        nr1, nz1 = self._n
+        fr = min(max(rh, 0.0), 1.0) * nr1
+        fz = min(max((zh + 1.0) * 0.5, 0.0), 1.0) * nz1
+        i0, j0 = min(int(fr), nr1 - 1), min(int(fz), nz1 - 1)
+        tr, tz = fr - i0, fz - j0
+        w00, w10, w01, w11 = (1 - tr) * (1 - tz), tr * (1 - tz), (1 - tr) * tz, tr * tz
+        F, T = self._f_list, self._t_list
+        a, b, c, d = F[i0][j0], F[i0 + 1][j0], F[i0][j0 + 1], F[i0 + 1][j0 + 1]
+        f_r = w00 * a[0] + w10 * b[0] + w01 * c[0] + w11 * d[0]
+        f_z = w00 * a[1] + w10 * b[1] + w01 * c[1] + w11 * d[1]
+        theta = w00 * T[i0][j0] + w10 * T[i0 + 1][j0] + w01 * T[i0][j0 + 1] + w11 * T[i0 + 1][j0 + 1]
+        return f_r, f_z, theta

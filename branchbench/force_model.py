@@ -64,8 +64,17 @@ class WristForceModel:
         self.clamped = clamped
         self.rest = None if rest_coeffs is None else np.asarray(rest_coeffs, dtype=float)
 
-    def predict(self, p_grasp_in_base: np.ndarray, quat_tool_xyzw: np.ndarray) -> ForcePrediction:
-        """Force per EI at grasp points (n, 3) [m] held with tool0 orientations (n, 4)."""
+    def predict(
+        self,
+        p_grasp_in_base: np.ndarray,
+        quat_tool_xyzw: np.ndarray,
+        warm_starts: np.ndarray | None = None,
+    ) -> ForcePrediction:
+        """Force per EI at grasp points (n, 3) [m] held with tool0 orientations (n, 4).
+
+        ``warm_starts`` (n, k, m): reduced coefficients to start each solve from; when given, the analytic
+        starting guesses are skipped (a neighbouring solution converges in a few SQP steps).
+        """
         p = np.asarray(p_grasp_in_base, dtype=float).reshape(-1, 3)
         R = np.stack([quat_xyzw_to_matrix(q) for q in np.asarray(quat_tool_xyzw, dtype=float).reshape(-1, 4)])
         d = p - self.base
@@ -75,7 +84,14 @@ class WristForceModel:
         if self.clamped:
             t = -R[:, :, 0]  # grasped tangent (n, 3)
             angles = np.arctan2(t[:, 2], np.einsum("ij,ij->i", t[:, :2], e_r))
-        shapes = self.model.solve_many(np.column_stack([r, d[:, 2]]), self.length_m, angles, rest=self.rest)
+        shapes = self.model.solve_many(
+            np.column_stack([r, d[:, 2]]),
+            self.length_m,
+            angles,
+            warm_starts=warm_starts,
+            rest=self.rest,
+            cold_starts=warm_starts is None,
+        )
         f2 = np.array([s.tip_force_over_EI for s in shapes])  # (n, 2): radial, vertical
         f_base = np.column_stack([f2[:, :1] * e_r, f2[:, 1]])
         f_sensor = np.einsum("nji,nj->ni", R, f_base)  # R^T f

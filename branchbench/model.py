@@ -31,14 +31,13 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from branchbench.config import ModelConfig
-
-ZoneName = Literal["safe", "caution", "risky"]
+from branchbench.zones import ZoneName
 
 #: Solves whose KKT residual exceeds this are treated as failures [-] (normalised units).
 _CONSTRAINT_TOL = 1e-7
@@ -450,6 +449,7 @@ class BranchModel:
         tip_angle_rad: float | np.ndarray | None = None,
         warm_starts: np.ndarray | None = None,
         rest: np.ndarray | None = None,
+        cold_starts: bool = True,
     ) -> list[BranchShape]:
         """:meth:`solve` for many grasp points at once (one parallel batch).
 
@@ -459,6 +459,7 @@ class BranchModel:
             tip_angle_rad: Fixed tip angle [rad] (one, or (n,) one per point) or None for the config's.
             warm_starts: (n, k, m) extra reduced starts per point (NaN rows skipped), or None.
             rest: Reduced coefficients of the stress-free shape (see :meth:`solve`); None: straight.
+            cold_starts: Also start from the analytic guesses (False: the warm starts only, where given).
         """
         if not length_m > 0:
             raise ValueError(f"length_m must be positive, got {length_m}")
@@ -472,7 +473,7 @@ class BranchModel:
         angles = None
         if tip_angle_rad is not None:
             angles = np.broadcast_to(np.asarray(tip_angle_rad, dtype=float), (len(tips_m),))[reach]
-        batch = self.solve_batch(hat[reach], angles, ws, rest=rest)
+        batch = self.solve_batch(hat[reach], angles, ws, cold_starts=cold_starts, rest=rest)
         dt = (time.perf_counter() - t0) / max(1, len(tips_m))  # wall time shared evenly [s]
         shapes: list[BranchShape] = []
         k = 0

@@ -24,7 +24,7 @@ PAPER_TIME_LIMIT_S = 400.0
 PAPER_FORCE_THRESHOLD_N = 40.0
 """Force bound: between -40 N and 40 N (V-C) [N]."""
 
-PAPER_TABLE_VARIANT = "force-aware"
+PAPER_TABLE_VARIANT = "force-aware"  # the registry's ``paper_table`` flag marks it (branchbench.variants)
 """The planner variant Table I reports."""
 
 

@@ -14,7 +14,8 @@ structure:
 * :mod:`branchbench.sampling`: goal-biased uniform samples of the feasible set, in fixed batches;
 * :mod:`branchbench.edge_points`: where edges are checked and waypoints placed (the same points).
 
-A variant is one :data:`STRATEGIES` entry (its feasible set and objective); a set or cost term that changes
+A variant is one :mod:`~branchbench.variants` entry with its strategy (its feasible set and objective,
+:mod:`~branchbench.strategies`); a set or cost term that changes
 between plans is passed to :meth:`Planner.plan` (``feasible_set=``, ``costs=``). Neither touches the loop.
 
 The tree grows in task space: sample, nearest node, steer by ``step_m`` (the paper's dq), validity check of
@@ -26,7 +27,7 @@ the new node and its edges (at ``edge_resolution_m``), cheapest parent among the
 search goes on for that many iterations / seconds after the first solution and returns the cheapest goal
 node's path. The best cost never increases (costs only drop in RRT*); :attr:`Plan.cost_history` records it.
 
-Variants (``planner.variant``; :data:`STRATEGIES` holds what each changes):
+Variants (``planner.variant``; :mod:`~branchbench.variants` holds what each changes):
 
 * ``baseline``: plain RRT* in the workspace box (the paper's Fig. 3a); no branch knowledge.
 * ``informed``: samples, nodes and edges must lie in the set the branch can physically reach,
@@ -64,20 +65,19 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from branchbench.config import ExperimentConfig, PlannerConfig
 from branchbench.cost_terms import FailedPathPenalty, Objective
 from branchbench.edge_points import EdgePoints
-from branchbench.errors import NoPlanError
+from branchbench.errors import ConfigError, NoPlanError
 from branchbench.feasible_sets import (
     BoxSet,
     DownhillExit,
     FeasibleSet,
     GrowthRule,
-    InformedSet,
     StayInside,
     ZoneLookup,
     zones_function,
@@ -85,21 +85,20 @@ from branchbench.feasible_sets import (
 from branchbench.orientation import slerp_along_path
 from branchbench.rrt_star import GoalBall, SearchResult, Termination, rrt_star
 from branchbench.sampling import SAMPLE_BATCH, goal_biased_samples
+from branchbench.strategies import PlannerStrategy
 
 __all__ = [
     "SAMPLE_BATCH",
-    "STRATEGIES",
-    "VARIANTS",
     "GraspState",
     "Plan",
     "Planner",
     "PlannerStrategy",
-    "Variant",
     "ZoneLookup",
     "edge_check_points",
 ]
 
-Variant = Literal["baseline", "informed", "force-aware"]
+#: Gripper orientations of a plan's waypoints: (waypoints (n, 3), q_start (4,), q_goal (4,)) -> (n, 4).
+OrientationFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 #: Points per axis of the goal-ball probe used to decide up front that the goal region is infeasible.
 _GOAL_PROBE_POINTS = 9
@@ -197,50 +196,14 @@ class Plan:
         }
 
 
-def _box_set(planner: Planner) -> FeasibleSet:
-    return BoxSet(planner.lo, planner.hi, planner.cfg.exit_grid_m, planner.variant)
+def strategy_of(variant: str) -> PlannerStrategy:
+    """The planner strategy of a registered variant (:mod:`branchbench.variants`)."""
+    from branchbench import variants
 
-
-def _informed_set(planner: Planner) -> FeasibleSet:
-    assert planner.safety_map is not None  # checked by Planner.__init__ (zone_aware)
-    return InformedSet(
-        planner.lo,
-        planner.hi,
-        planner.cfg.exit_grid_m,
-        planner.variant,
-        branch_base_in_base_m=planner.branch_base_in_base_m,
-        grasp_arc_length_m=planner.grasp_arc_length_m,
-        safety_map=planner.safety_map,
-    )
-
-
-def _penalised_length(planner: Planner, penalty: FailedPathPenalty) -> Objective:
-    return Objective(node_terms=(penalty,) if penalty.count else ())
-
-
-@dataclass(frozen=True)
-class PlannerStrategy:
-    """What a variant changes in the search; everything else (the loop, tree, index, rules) is shared.
-
-    Attributes:
-        zone_aware: Needs a safety map (its zones are also what the downhill exit calls RISKY).
-        feasible_set: Builds the set the tree grows in, once per planner.
-        objective: Builds the objective of one plan from the Eq. 8 penalty of its failed paths (the default
-            adds the penalty when there are failed paths). A predicted-force cost term goes here.
-    """
-
-    zone_aware: bool
-    feasible_set: Callable[[Planner], FeasibleSet]
-    objective: Callable[[Planner, FailedPathPenalty], Objective] = _penalised_length
-
-
-#: Every planner variant by name. Force-aware plans like informed; it differs in replanning (trial.py).
-STRATEGIES: dict[str, PlannerStrategy] = {
-    "baseline": PlannerStrategy(zone_aware=False, feasible_set=_box_set),
-    "informed": PlannerStrategy(zone_aware=True, feasible_set=_informed_set),
-    "force-aware": PlannerStrategy(zone_aware=True, feasible_set=_informed_set),
-}
-VARIANTS: tuple[str, ...] = tuple(STRATEGIES)
+    try:
+        return variants.get(variant).strategy
+    except ConfigError as err:
+        raise ValueError(str(err)) from None
 
 
 class Planner:
@@ -272,9 +235,7 @@ class Planner:
     ) -> None:
         self.cfg = cfg
         self.variant: str = variant or cfg.variant
-        if self.variant not in STRATEGIES:
-            raise ValueError(f"unknown planner variant {self.variant!r} (valid: {', '.join(STRATEGIES)})")
-        self.strategy = STRATEGIES[self.variant]
+        self.strategy = strategy_of(self.variant)
         self.zone_aware = self.strategy.zone_aware
         if self.zone_aware and safety_map is None:
             raise ValueError(f"planner variant {self.variant!r} needs a safety map")
@@ -382,6 +343,8 @@ class Planner:
         quat_goal_xyzw: Sequence[float] | np.ndarray | None = None,
         feasible_set: FeasibleSet | None = None,
         costs: Objective | None = None,
+        finish_at: np.ndarray | None = None,
+        orientations: OrientationFn | None = None,
     ) -> Plan:
         """Plan from a start to the goal region.
 
@@ -398,6 +361,10 @@ class Planner:
                 that depends on an online estimate, say, intersected with :attr:`feasible_set`); None: the
                 variant's own, built once.
             costs: Node and edge terms added to this plan's objective (besides the Eq. 8 penalty).
+            finish_at: A point of the goal region to end at instead of its centre (appended when the last
+                segment is feasible; implies finishing).
+            orientations: ``(waypoints (n, 3), q_start, q_goal) -> (n, 4)`` gripper orientations; default
+                SLERP by arc-length fraction (paper Eq. 7).
 
         Returns:
             The plan.
@@ -425,10 +392,11 @@ class Planner:
             path.append(int(s.parent[path[-1]]))
         nodes = s.nodes[path[::-1]]  # (k, 3) [m]
         finish = self.cfg.finish_at_goal_center if finish_at_goal_center is None else finish_at_goal_center
-        if finish and self._can_finish_at_centre(nodes[-1], feasible):
-            nodes = np.vstack([nodes, self.goal_in_base])  # not a tree node: the tree cost is unchanged
+        end = self.goal_in_base if finish_at is None else _vec(finish_at, 3, "finish_at")
+        if (finish or finish_at is not None) and self._can_finish_at(nodes[-1], end, feasible):
+            nodes = np.vstack([nodes, end])  # not a tree node: the tree cost is unchanged
         wps = self.edges.waypoints(nodes)
-        quats = slerp_along_path(wps, q_start, q_goal)
+        quats = (orientations or slerp_along_path)(wps, q_start, q_goal)
         return Plan(
             variant=self.variant,
             p_grasp_in_base=_frozen(wps),
@@ -450,11 +418,11 @@ class Planner:
             failed_paths=penalty.count,
         )
 
-    def _can_finish_at_centre(self, p_end: np.ndarray, feasible: FeasibleSet) -> bool:
-        """The segment from a feasible path end inside the goal region to the goal centre is feasible."""
-        if np.linalg.norm(p_end - self.goal_in_base) < 1e-9 or not feasible.contains_points(p_end[None])[0]:
+    def _can_finish_at(self, p_end: np.ndarray, end: np.ndarray, feasible: FeasibleSet) -> bool:
+        """The segment from a feasible path end inside the goal region to ``end`` is feasible."""
+        if np.linalg.norm(p_end - end) < 1e-9 or not feasible.contains_points(p_end[None])[0]:
             return False
-        pts = np.vstack([self.edges.check_points(p_end, self.goal_in_base), self.goal_in_base])
+        pts = np.vstack([self.edges.check_points(p_end, end), end])
         return bool(feasible.contains_points(pts).all())
 
     def replan(
@@ -466,6 +434,8 @@ class Planner:
         quat_goal_xyzw: Sequence[float] | np.ndarray | None = None,
         feasible_set: FeasibleSet | None = None,
         costs: Objective | None = None,
+        finish_at: np.ndarray | None = None,
+        orientations: OrientationFn | None = None,
     ) -> Plan:
         """Force-aware replanning: from the current grasp pose, away from all failed paths, to the goal.
 
@@ -475,7 +445,7 @@ class Planner:
             failed_paths: All earlier paths that exceeded the force bound, each (m, 3) [m]; their penalties
                 add up.
             rng: The only source of randomness.
-            quat_goal_xyzw, feasible_set, costs: As :meth:`plan`.
+            quat_goal_xyzw, feasible_set, costs, finish_at, orientations: As :meth:`plan`.
 
         Returns:
             The new plan.
@@ -495,6 +465,8 @@ class Planner:
             quat_goal_xyzw=quat_goal_xyzw,
             feasible_set=feasible_set,
             costs=costs,
+            finish_at=finish_at,
+            orientations=orientations,
         )
 
     # ------------------------------------------------------------------ the search

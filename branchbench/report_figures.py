@@ -39,8 +39,38 @@ OUTCOME_COLOURS = {
     "error": "black",
 }
 OTHER_OUTCOME_COLOUR = "tab:purple"
-VARIANT_STYLES = {"baseline": ":", "informed": "--", "force-aware": "-"}
-VARIANT_COLOURS = {"baseline": "tab:red", "informed": "tab:orange", "force-aware": "tab:blue"}
+
+
+def _knows_no_branch(name: str) -> bool:
+    from branchbench import variants
+
+    reg = variants.registry()
+    return name in reg and not reg[name].zone_aware
+
+
+def _in_paper_table(name: str) -> bool:
+    from branchbench import variants
+
+    reg = variants.registry()
+    return name in reg and reg[name].paper_table
+
+
+def variant_colour(name: str) -> str:
+    """The registry's colour of a variant; an unknown one (a robot's bag label) is purple."""
+    from branchbench import variants
+
+    reg = variants.registry()
+    return reg[name].colour if name in reg else "tab:purple"
+
+
+def variant_style(name: str) -> str:
+    """The registry's line style of a variant; dash-dotted for an unknown one."""
+    from branchbench import variants
+
+    reg = variants.registry()
+    return reg[name].linestyle if name in reg else "-."
+
+
 AXIS_COLOURS = {"fx": "tab:red", "fy": "tab:purple", "fz": "tab:blue"}
 MAX_PATH_POINTS = 400
 """Executed paths are drawn with at most this many points (plots of 40 000-sample paths look the same)."""
@@ -62,7 +92,8 @@ def representative_trial(trials: pd.DataFrame, variant: str, threshold_mode: str
     cand = trials[(trials["variant"] == variant) & (trials["log_path"] != "")]
     if cand.empty:
         return None
-    if variant == "baseline" and cand["slip"].astype(bool).any():
+    # A planner without branch knowledge is shown as the paper shows it (Fig. 3a): a trial that slipped.
+    if _knows_no_branch(variant) and cand["slip"].astype(bool).any():
         cand = cand[cand["slip"].astype(bool)]
     peak = _peak(cand, threshold_mode)
     order = (peak - peak.median()).abs().fillna(np.inf)
@@ -136,7 +167,7 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     ax = fig.subplots()
     width = 0.8 / max(1, len(variants))
     for k, variant in enumerate(variants):
-        colour = VARIANT_COLOURS.get(variant, "tab:purple")
+        colour = variant_colour(variant)
         for i, s in enumerate(starts):
             sel = (trials["variant"] == variant) & (trials["start"] == s)
             vals = peak[sel].dropna().to_numpy()
@@ -175,9 +206,7 @@ def peak_force_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     ax.set_xticks(range(len(starts)), [f"start {s}" for s in starts])
     what = "peak |F|" if ctx.threshold_mode == "norm" else "peak max-axis |F_i|"
     ax.set_ylabel(f"{what} per trial [N]")
-    handles: list[Any] = [
-        Line2D([], [], color=VARIANT_COLOURS.get(v, "tab:purple"), lw=6, alpha=0.5, label=v) for v in variants
-    ]
+    handles: list[Any] = [Line2D([], [], color=variant_colour(v), lw=6, alpha=0.5, label=v) for v in variants]
     outcomes = sorted(trials["outcome"].astype(str).unique())
     handles += [Line2D([], [], marker="o", ls="", color=_outcome_colour(o), label=o) for o in outcomes]
     handles += ax.get_legend_handles_labels()[0]
@@ -206,7 +235,7 @@ _PATH_TOPICS = [log.GRASP_POSE_TOPIC, log.TOOL_POSE_TOPIC, log.JOINT_STATES_TOPI
 
 def _pick_replanned(trials: pd.DataFrame) -> tuple[pd.Series, log.TrialRecord] | None:
     fa = trials[(trials["log_path"] != "")]
-    pref = fa[fa["variant"] == paper_data.PAPER_TABLE_VARIANT]
+    pref = fa[fa["variant"].map(_in_paper_table)]
     fa = pref if not pref.empty else fa
     fa = fa.assign(_ok=fa["success"].astype(bool), _r=pd.to_numeric(fa["replans"], errors="coerce").fillna(0))
     for _, row in fa.sort_values(["_ok", "_r"], ascending=[False, False], kind="stable").iterrows():
@@ -288,7 +317,7 @@ def paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
             if len(p) > 1:
                 lines.append(p)
                 colours.append(_outcome_colour(row["outcome"]))
-                styles.append(VARIANT_STYLES.get(row["variant"], "-."))
+                styles.append(variant_style(row["variant"]))
         if lines:
             ax.add_collection3d(
                 Line3DCollection(lines, colors=colours, linestyles=styles, linewidths=0.9, alpha=0.8)
@@ -305,7 +334,7 @@ def paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
     outcomes = sorted(trials["outcome"].astype(str).unique())
     handles = [Line2D([], [], color=_outcome_colour(o), label=o) for o in outcomes]
     handles += [
-        Line2D([], [], color="0.3", ls=VARIANT_STYLES.get(v, "-."), label=v)
+        Line2D([], [], color="0.3", ls=variant_style(v), label=v)
         for v in ordered_variants(list(trials["variant"].unique()))
     ]
     handles += [

@@ -20,13 +20,13 @@ from branchbench.errors import BranchbenchError
 from branchbench.model import BranchModel
 from branchbench.provenance import provenance
 from branchbench.safety_map import (
-    ZONE_NAMES,
     DenseMap,
     SampledMap,
     load_or_build_dense_map,
     sample_safety_map,
     save_dense_map,
 )
+from branchbench.zones import ZONE_NAMES
 
 ZONE_COLOURS = {"safe": "#2ca02c", "caution": "#ff9f1c", "risky": "#d62728"}
 

@@ -19,12 +19,10 @@ import pandas as pd
 
 from branchbench import paper_data
 from branchbench.atomic import write_text
-from branchbench.paper_data import PAPER_SUCCESSES, PAPER_TABLE_VARIANT, PAPER_TRIALS
+from branchbench.paper_data import PAPER_SUCCESSES, PAPER_TRIALS
 
 WILSON_Z = 1.959963984540054
 """Two-sided 95 % normal quantile for the Wilson score interval."""
-
-VARIANT_ORDER = ("baseline", "informed", "force-aware")
 
 
 def wilson_interval(successes: int, trials: int, z: float = WILSON_Z) -> tuple[float, float]:
@@ -47,10 +45,12 @@ def wilson_interval(successes: int, trials: int, z: float = WILSON_Z) -> tuple[f
     return (float(ci.low), float(ci.high))
 
 
-def ordered_variants(variants: Sequence[str]) -> list[str]:
-    """Variants in the paper's order (baseline, informed, force-aware), others after, alphabetically."""
-    known = [v for v in VARIANT_ORDER if v in variants]
-    return known + sorted(set(variants) - set(VARIANT_ORDER))
+def ordered_variants(names: Sequence[str]) -> list[str]:
+    """Variants in the registry's order (the paper's three, predictive, plugins), others (a robot's bags)
+    after, alphabetically."""
+    from branchbench import variants
+
+    return variants.ordered(names)
 
 
 def _mean_sd(x: pd.Series) -> tuple[float, float]:
@@ -143,7 +143,10 @@ def _paper_cells(variant: str, start: Any, xyz: np.ndarray) -> dict[str, float]:
         ),
         math.nan,
     )
-    if variant != PAPER_TABLE_VARIANT:
+    from branchbench import variants
+
+    reg = variants.registry()
+    if variant not in reg or not reg[variant].paper_table:
         return cells
     if start == "total":
         cells.update(

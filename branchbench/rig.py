@@ -14,14 +14,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from branchbench import variants
 from branchbench.config import ExperimentConfig
 from branchbench.errors import BranchbenchError, NoPlanError
 from branchbench.task import StartTask, TaskGeometry, build_task
 
 if TYPE_CHECKING:
+    from branchbench.force_field import ForceField
+    from branchbench.force_model import WristForceModel
     from branchbench.log import TrialLog
     from branchbench.model import BranchModel
     from branchbench.planner import Planner
+    from branchbench.predictive import Predictor, TaskField
     from branchbench.safety_map import SafetyMap
     from branchbench.simulation import Simulation, Viewer
     from branchbench.trial import TrialResult, TrialSpec
@@ -53,6 +57,8 @@ class TrialRig:
             self.task_error = err
         self._maps: dict[tuple[float, ...], SafetyMap] = {}
         self._planners: dict[tuple[str, tuple[float, ...]], Planner] = {}
+        self._fields: dict[tuple[float, ...], ForceField] = {}
+        self._task_fields: dict[tuple[float, ...], TaskField] = {}
         self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
 
     @property
@@ -90,7 +96,8 @@ class TrialRig:
 
         key = (variant, self._map_key(start_task))
         if key not in self._planners:
-            smap = None if variant == "baseline" else self.safety_map(start_task)
+            zone_aware = variants.get(variant).zone_aware
+            smap = self.safety_map(start_task) if zone_aware else None
             self._planners[key] = Planner.from_config(self.cfg, smap, variant=variant)  # type: ignore[arg-type]
         return self._planners[key]
 
@@ -151,6 +158,55 @@ class TrialRig:
             self.task.flower_normal_in_tool,
         )
 
+    def force_field(self, start_task: StartTask) -> ForceField:
+        """The predicted wrist force over the workspace for a start's natural branch (built once)."""
+        from branchbench.force_field import ForceField
+        from branchbench.safety_map import load_or_build_dense_map
+
+        key = tuple(np.round(start_task.rest.p_start_in_base, 9))
+        if key not in self._fields:
+            dense = load_or_build_dense_map(self.model, rest=start_task.rest.rest_coeffs)
+            self._fields[key] = ForceField(
+                dense,
+                self.model,
+                np.array(self.cfg.scene.branch_base_in_base_m),
+                self.cfg.branch.grasp_arc_length_m,
+                self.cfg.sensing.threshold_mode,
+            )
+        return self._fields[key]
+
+    def _wrist(self, start_task: StartTask) -> WristForceModel:
+        from branchbench.force_model import WristForceModel
+
+        return WristForceModel(
+            self.model,
+            np.array(self.cfg.scene.branch_base_in_base_m),
+            self.cfg.branch.grasp_arc_length_m,
+            clamped=self.cfg.branch.grasp == "clamped",
+            rest_coeffs=start_task.rest.rest_coeffs if self.cfg.branch.rest_shape == "start" else None,
+        )
+
+    def task_field(self, start_task: StartTask) -> TaskField:
+        """The predictive planner's orientation policy and predicted force for a start (built once)."""
+        from branchbench.predictive import TaskField
+
+        key = tuple(np.round(start_task.rest.p_start_in_base, 9))
+        if key not in self._task_fields:
+            self._task_fields[key] = TaskField(
+                self.force_field(start_task),
+                self._wrist(start_task),
+                np.array(self.cfg.campaign.goal_m),
+                self.cfg.planner.goal_radius_m,
+                start_task.quat_goal_xyzw,
+            )
+        return self._task_fields[key]
+
+    def predictor(self, start_task: StartTask) -> Predictor:
+        """A fresh predictive-planner state for one trial from a start (the rig's nominal EI as prior)."""
+        from branchbench.predictive import Predictor
+
+        return Predictor(self.cfg, self.task_field(start_task), self._wrist(start_task))
+
     def run(self, spec: TrialSpec, log: TrialLog | None = None) -> TrialResult:
         """Run one trial of the campaign (its branch jitter drawn from the spec's seed)."""
         from branchbench.trial import jittered_config, run_trial, trial_streams, unstarted_result
@@ -165,4 +221,6 @@ class TrialRig:
         tcfg = jittered_config(self.cfg, branch_rng)
         start_task = self.task.start(spec.start)
         sim = self.simulation(start_task, tcfg)
-        return run_trial(tcfg, spec, sim, self.planner(spec.variant, start_task), self.task, log)
+        planner = self.planner(spec.variant, start_task)
+        predictor = self.predictor(start_task) if variants.get(spec.variant).predicts_force else None
+        return run_trial(tcfg, spec, sim, planner, self.task, log, predictor)

@@ -25,13 +25,14 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from branchbench import variants
 from branchbench.atomic import check_output_path, ensure_dir, write_bytes
 from branchbench.config import ExperimentConfig, config_from_dict
 from branchbench.csv_strict import read_csv_lines
 from branchbench.errors import ConfigError, InputFileError, OutputPathError
 from branchbench.provenance import provenance
 from branchbench.run_lock import RunLock
-from branchbench.trial import OUTCOMES, VARIANT_INDEX, TrialResult, TrialSpec, trial_seed
+from branchbench.trial import OUTCOMES, TrialResult, TrialSpec, trial_seed
 
 TRIALS_CSV = "trials.csv"
 RUN_JSON = "run.json"
@@ -39,8 +40,15 @@ MCAP_DIR = "mcap"
 MCAP_TEMP_SUFFIX = ".part"
 """Ending of an MCAP being written (``mcap/.<name>.<random>.part``), removed when a run starts."""
 
-_VARIANTS_RE = "|".join(re.escape(v) for v in VARIANT_INDEX)
-_OWN_MCAP = re.compile(rf"^({_VARIANTS_RE})-s\d+-t\d+\.mcap$")
+_MCAP_NAME = re.compile(r"^(?P<variant>.+)-s\d+-t\d+\.mcap$")
+
+
+def _own_mcap(name: str) -> bool:
+    """A trial log's file name of a registered variant (``<variant>-s<start>-t<trial>.mcap``)."""
+    m = _MCAP_NAME.match(name)
+    return m is not None and m.group("variant") in variants.registry()
+
+
 _BOOLS = ("True", "False")
 
 
@@ -54,7 +62,7 @@ def mcap_path(out_dir: Path, spec: TrialSpec) -> Path:
 
 
 def _sort_key(row: dict[str, Any]) -> tuple[int, int, int]:
-    return VARIANT_INDEX[row["variant"]], int(row["start"]), int(row["trial"])
+    return variants.names().index(row["variant"]), int(row["start"]), int(row["trial"])
 
 
 def row_key(row: dict[str, Any]) -> str:
@@ -114,8 +122,8 @@ def _value_problem(name: str, value: str) -> str | None:
 def _row_problem(row: dict[str, str], cfg: ExperimentConfig) -> str | None:
     """What is wrong with one trials.csv row of a run of ``cfg`` (None if nothing)."""
     variant = row["variant"]
-    if variant not in VARIANT_INDEX:
-        return f"unknown variant {variant!r} (valid: {', '.join(VARIANT_INDEX)})"
+    if variant not in variants.registry():
+        return f"unknown variant {variant!r} (valid: {', '.join(variants.names())})"
     for name, value in row.items():
         problem = _value_problem(name, value)
         if problem:
@@ -210,7 +218,7 @@ def _remove_fresh(out_dir: Path) -> None:
     mcap = out_dir / MCAP_DIR
     if mcap.is_dir() and not mcap.is_symlink():
         for entry in os.scandir(mcap):
-            if _OWN_MCAP.match(entry.name):
+            if _own_mcap(entry.name):
                 _remove_regular(Path(entry.path))
 
 

@@ -21,7 +21,6 @@ import zipfile
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import IntEnum
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +28,7 @@ import numpy as np
 from branchbench.atomic import check_output_path, ensure_dir, write_bytes
 from branchbench.config import ModelConfig
 from branchbench.model import BranchModel, BranchShape
+from branchbench.zones import Zone
 
 #: Bump when the dense-map algorithm changes, so stale caches are rebuilt.
 DENSE_MAP_VERSION = 1
@@ -36,20 +36,9 @@ DENSE_MAP_VERSION = 1
 ProgressFn = Callable[[int, int], None]
 
 
-class Zone(IntEnum):
-    """Zone codes used in arrays (int8)."""
-
-    SAFE = 0
-    CAUTION = 1
-    RISKY = 2
-
-
-ZONE_NAMES = ("safe", "caution", "risky")
-
-
 def zone_code(name: str) -> int:
     """Code of a zone name ('safe' | 'caution' | 'risky')."""
-    return ZONE_NAMES.index(name)
+    return int(Zone.from_name(name))
 
 
 @dataclass(frozen=True)

@@ -25,18 +25,18 @@ from typing import Any
 
 import numpy as np
 
+from branchbench import variants
 from branchbench.config import ExperimentConfig
 from branchbench.errors import BranchbenchError, NoPlanError
 from branchbench.force_stop import ForceStop
 from branchbench.log import PLAN_TOPIC, TrialLog, event_failure, event_outcome, event_plan, event_replan
 from branchbench.planner import Plan, Planner
+from branchbench.predictive import Predictor
 from branchbench.simulation import BASE_FRAME, FollowResult, Simulation
 from branchbench.task import StartTask, TaskGeometry, flower_camera_angle_rad, flower_on_rod
 
 OUTCOMES = ("success", "slip", "timeout", "no-plan", "stuck", "missed", "replan-limit", "error")
 
-#: Stable indices of the variants in seed derivation (independent of the order a campaign lists them).
-VARIANT_INDEX = {"baseline": 0, "informed": 1, "force-aware": 2}
 
 #: A replan followed for less than this before the next stop is "short" (chatter) [m].
 SHORT_REPLAN_M = 0.01
@@ -68,7 +68,8 @@ def trial_seed(campaign_seed: int, start: int, trial: int) -> int:
 def trial_streams(spec: TrialSpec) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
     """(branch jitter, sensor noise, planner) generators of a trial."""
     branch_ss, sensor_ss, plan_ss = np.random.SeedSequence(spec.seed).spawn(3)
-    plan_ss = np.random.SeedSequence([int(plan_ss.generate_state(1)[0]), VARIANT_INDEX[spec.variant]])
+    index = variants.get(spec.variant).seed_index  # stable, whatever order a campaign lists the variants in
+    plan_ss = np.random.SeedSequence([int(plan_ss.generate_state(1)[0]), index])
     return np.random.default_rng(branch_ss), np.random.default_rng(sensor_ss), np.random.default_rng(plan_ss)
 
 
@@ -116,6 +117,7 @@ class TrialResult:
     time_above_threshold_s: float
     start_grasp_force_n: float  # true grasp force after the start settle (the preload) [N]
     flower_camera_angle_deg: float  # flower facing vs line of sight to the camera, at the end [deg]
+    ei_estimate_n_m2: float  # the predictive planner's EI estimate at the end (NaN for other variants)
     slip: bool
     youngs_modulus_pa: float
 
@@ -160,6 +162,7 @@ def unstarted_result(cfg: ExperimentConfig, spec: TrialSpec, outcome: str, reaso
         time_above_threshold_s=0.0,
         start_grasp_force_n=nan,
         flower_camera_angle_deg=nan,
+        ei_estimate_n_m2=nan,
         slip=False,
         youngs_modulus_pa=float(cfg.branch.youngs_modulus_pa),
     )
@@ -198,6 +201,12 @@ class _Totals:
         return float(np.linalg.norm(self.path() - self.goal, axis=1).min())
 
 
+def _prefix_length(path: np.ndarray, length_m: float) -> int:
+    """How many waypoints of a path (n, 3) [m] cover its first ``length_m`` (at least 2, at most n)."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    return min(len(path), max(2, int(np.searchsorted(s, length_m)) + 1))
+
+
 def _length(path: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
 
@@ -226,12 +235,13 @@ def run_trial(
     planner: Planner,
     task: TaskGeometry,
     log: TrialLog | None = None,
+    predictor: Predictor | None = None,
 ) -> TrialResult:
     """Run one trial in ``sim`` (built for ``cfg``'s branch at this start) with ``planner``.
 
     Never raises for trial-level failures: a solver or simulation failure becomes outcome ``error``.
     """
-    return run_trial_detailed(cfg, spec, sim, planner, task, log)[0]
+    return run_trial_detailed(cfg, spec, sim, planner, task, log, predictor=predictor)[0]
 
 
 def run_trial_detailed(
@@ -245,6 +255,7 @@ def run_trial_detailed(
     start_task: StartTask | None = None,
     first_waypoints: tuple[np.ndarray, np.ndarray] | None = None,
     record_qpos_hz: float | None = None,
+    predictor: Predictor | None = None,
 ) -> tuple[TrialResult, list[FollowResult]]:
     """:func:`run_trial`, also returning every :class:`FollowResult` (traces, video frames).
 
@@ -255,9 +266,10 @@ def run_trial_detailed(
         first_waypoints: (p (n, 3), quat (n, 4)) to follow first instead of planning (a plan file);
             replans, when the variant replans, come from ``planner``.
         record_qpos_hz: Store qpos snapshots at this rate in each FollowResult (for video).
+        predictor: The predictive planner's state (a variant that predicts force), fresh for this trial.
     """
     start_task = start_task or task.start(spec.start)
-    run = _TrialRun(cfg, spec, sim, planner, task, start_task, log, record_qpos_hz)
+    run = _TrialRun(cfg, spec, sim, planner, task, start_task, log, record_qpos_hz, predictor)
     return run.execute(np.asarray(start_task.rest.p_start_in_base, dtype=float), first_waypoints)
 
 
@@ -274,12 +286,16 @@ class _TrialRun:
         start_task: StartTask,
         log: TrialLog | None,
         record_qpos_hz: float | None,
+        predictor: Predictor | None = None,
     ) -> None:
         self.cfg, self.spec, self.sim, self.planner, self.task, self.log = cfg, spec, sim, planner, task, log
+        self.predictor = predictor
+        self.provisional = False  # following a predictive plan made with the EI mean: replan after learning
         self.record_qpos_hz = record_qpos_hz
         self.start_task = start_task
         _, self.sensor_rng, self.plan_rng = trial_streams(spec)
-        self.replanning = spec.variant == "force-aware"
+        self.variant = variants.get(spec.variant)
+        self.replanning = self.variant.replans
         self.force_stop = ForceStop(cfg.sensing)
         self.goal = np.array(cfg.campaign.goal_m, dtype=float)
         self.follows: list[FollowResult] = []
@@ -343,9 +359,13 @@ class _TrialRun:
         return self.cfg.campaign.time_limit_s - (self.sim.time_s - self.t0) - self.planning_s
 
     def _follow(self, plan: Plan | _Waypoints) -> FollowResult:
+        p, q = np.asarray(plan.p_grasp_in_base), np.asarray(plan.quat_xyzw)
+        if self.provisional:  # follow only the learning stretch, then replan with what it taught
+            n = _prefix_length(p, self.cfg.predictive.learn_replan_m)
+            p, q = p[:n], q[:n]
         res = self.sim.follow(
-            plan.p_grasp_in_base,
-            plan.quat_xyzw,
+            p,
+            q,
             time_limit_s=max(self._remaining_s(), self.sim.dt_s),
             force_stop=self.force_stop if self.replanning else None,
             goal_m=self.goal,
@@ -361,12 +381,16 @@ class _TrialRun:
     def _add(self, res: FollowResult) -> None:
         self.follows.append(res)
         self.totals.add(res)
+        if self.predictor is not None:
+            self.predictor.observe(res)
 
     def _continues(self, res: FollowResult) -> bool:
         """Judge a follow: True when it ended on a force stop that the trial answers with a replan."""
         if res.status == "goal":
             self.outcome, self.reason = "success", "grasp point in the goal region"
             return False
+        if res.status == "done" and self.provisional:
+            return True  # the learning stretch of a provisional plan: replan (_recover)
         if res.status == "done":
             d = float(np.linalg.norm(res.p_grasp_in_base - self.goal))
             self.outcome, self.reason = "missed", f"plan ended {d:.3f} m from goal"
@@ -387,13 +411,16 @@ class _TrialRun:
         return outcome, res.reason
 
     def _recover(self, res: FollowResult, plan: Plan | _Waypoints) -> Plan | None:
-        """After a force stop: unload, then replan away from every failed path (Eq. 8)."""
-        self.force_stop.stopped(res.force_n[-1])
-        self.failed.append(np.asarray(plan.p_grasp_in_base))
-        here = self._unload(res)
-        if here.status not in ("done", "force"):
-            self.outcome, self.reason = self._failure(here)
-            return None
+        """After a force stop: unload, then replan away from every failed path (Eq. 8). After the learning
+        stretch of a provisional predictive plan: replan from there with the updated estimate."""
+        here = res
+        if res.status == "force":
+            self.force_stop.stopped(res.force_n[-1])
+            self.failed.append(np.asarray(plan.p_grasp_in_base))
+            here = self._unload(res)
+            if here.status not in ("done", "force"):
+                self.outcome, self.reason = self._failure(here)
+                return None
         try:
             new = self._plan(here.p_grasp_in_base, here.quat_xyzw, replan=True)
         except NoPlanError as err:
@@ -443,6 +470,18 @@ class _TrialRun:
 
     def _plan(self, p: np.ndarray, quat_xyzw: np.ndarray, *, replan: bool) -> Plan:
         quat_goal = self.start_task.quat_goal_xyzw
+        if self.predictor is not None:
+            pp = self.predictor.plan(
+                self.planner,
+                p,
+                quat_xyzw,
+                self.plan_rng,
+                quat_goal_xyzw=quat_goal,
+                failed_paths=self.failed if replan else (),
+            )
+            self.provisional = pp.provisional
+            self.planning_s += pp.plan.wall_time_s
+            return pp.plan
         if replan:
             plan = self.planner.replan(
                 _State(p, quat_xyzw), self.failed, self.plan_rng, quat_goal_xyzw=quat_goal
@@ -511,6 +550,7 @@ class _TrialRun:
             time_above_threshold_s=float(t.above_s),
             start_grasp_force_n=float(self.start_force),
             flower_camera_angle_deg=self._flower_angle_deg(),
+            ei_estimate_n_m2=self.predictor.estimate.mean_n_m2 if self.predictor is not None else math.nan,
             slip=bool(t.slipped),
             youngs_modulus_pa=float(self.cfg.branch.youngs_modulus_pa),
         )

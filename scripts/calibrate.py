@@ -292,7 +292,8 @@ def confirm(cfg: ExperimentConfig, plan_seed: int, plans: int) -> list[dict[str,
 def zones_vs_force(cfg: ExperimentConfig) -> dict[str, dict[str, float]]:
     """The paper's zones against the model's force over its dense map (the straight-rest model, this
     branch's L and EI): the median and quartiles of |F| per zone [N]. Zones sort the shape, not the force."""
-    from branchbench.safety_map import Zone, load_or_build_dense_map
+    from branchbench.safety_map import load_or_build_dense_map
+    from branchbench.zones import Zone
 
     dense = load_or_build_dense_map(BranchModel(cfg.model))
     L, EI = cfg.branch.grasp_arc_length_m, cfg.branch.bending_stiffness_n_m2

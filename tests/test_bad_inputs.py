@@ -201,7 +201,7 @@ FLAG_CASES = {
     "start-index-out-of-range": (["plan", "--start", "9"], "index 9 out of range 1..2"),
     "variant-unknown": (
         ["plan", "--variant", "magic"],
-        "--variant (planner.variant): Input should be 'baseline'",
+        "--variant (planner.variant): unknown planner variant 'magic' (valid: baseline, informed",
     ),
     "plan-seed-negative": (["plan", "--seed", "-1"], "'--seed'"),
     "plot-unknown-format": (["plan", "--plot", "{tmp}/fig.xyz"], "unknown figure format 'xyz'"),

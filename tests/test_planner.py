@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
+from branchbench import variants
 from branchbench.cli import app
 from branchbench.config import ExperimentConfig, load_config, with_overrides
 from branchbench.cost_terms import FailedPathPenalty, Objective
@@ -24,8 +25,9 @@ from branchbench.errors import NoPlanError
 from branchbench.feasible_sets import FeasibleSet, Intersection
 from branchbench.orientation import quat_angle_rad
 from branchbench.plan_file import PlanFile, dumps_plan, load_plan
-from branchbench.planner import STRATEGIES, Plan, Planner, PlannerStrategy, edge_check_points
+from branchbench.planner import Plan, Planner, PlannerStrategy, edge_check_points
 from branchbench.safety_map import SafetyMap, load_or_build_safety_map
+from branchbench.strategies import INFORMED
 from branchbench.zones import Zone
 
 #: Hypothesis settings of the planner invariants: an informed plan takes a few milliseconds.
@@ -412,20 +414,30 @@ def test_a_feasible_set_and_a_cost_term_plug_in(
     nodes = plan.path_nodes_in_base
     length = float(np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum())
     assert plan.cost == pytest.approx(length + nodes[1:, 2].sum(), rel=1e-9)  # other summation order
-    # As a registered variant: one strategy entry.
-    monkeypatch.setitem(
-        STRATEGIES,
-        "below-plane",
-        PlannerStrategy(
-            zone_aware=True,
-            feasible_set=lambda p: Intersection(
-                STRATEGIES["informed"].feasible_set(p), _BelowPlane(p, z_max)
-            ),
-        ),
+    # As a registered variant: one registry entry with its strategy.
+    strategy = PlannerStrategy(
+        zone_aware=True,
+        feasible_set=lambda p: Intersection(INFORMED.feasible_set(p), _BelowPlane(p, z_max)),
     )
-    toy = Planner.from_config(cfg, smap, variant="below-plane")
-    plan = toy.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(1))
-    assert plan.variant == "below-plane" and plan.tree_in_base[:, 2].max() <= z_max
+    entry = variants.Variant(
+        "below-plane",
+        "a toy",
+        True,
+        False,
+        False,
+        "k",
+        "x",
+        "-",
+        variants.plugin_seed_index("below-plane"),
+        strategy=strategy,
+    )
+    variants.register(entry)
+    try:
+        toy = Planner.from_config(cfg, smap, variant="below-plane")
+        plan = toy.plan(cfg.campaign.starts_m[0], _quat(cfg), np.random.default_rng(1))
+        assert plan.variant == "below-plane" and plan.tree_in_base[:, 2].max() <= z_max
+    finally:
+        variants.unregister("below-plane")
 
 
 def test_plan_command_writes_plan_and_figure(tmp_path: Path) -> None:
