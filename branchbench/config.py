@@ -388,6 +388,13 @@ class PredictiveConfig(_Section):
         description="Travel that makes one independent force observation: the model's error is smooth "
         "along a path, so information grows with distance, not with the sample rate [m].",
     )
+    ucb_max_iterations: int = Field(
+        1500,
+        ge=1,
+        le=1_000_000,
+        description="Iteration budget of a search at the upper bound of EI; when it finds nothing the "
+        "planner plans with the estimate's mean (a provisional plan) [-].",
+    )
     learn_replan_m: float = Field(
         0.05,
         gt=0,

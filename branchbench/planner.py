@@ -345,6 +345,7 @@ class Planner:
         costs: Objective | None = None,
         finish_at: np.ndarray | None = None,
         orientations: OrientationFn | None = None,
+        max_iterations: int | None = None,
     ) -> Plan:
         """Plan from a start to the goal region.
 
@@ -362,9 +363,10 @@ class Planner:
                 variant's own, built once.
             costs: Node and edge terms added to this plan's objective (besides the Eq. 8 penalty).
             finish_at: A point of the goal region to end at instead of its centre (appended when the last
-                segment is feasible; implies finishing).
+                segment is feasible; implies finishing); the goal-biased samples aim at it.
             orientations: ``(waypoints (n, 3), q_start, q_goal) -> (n, 4)`` gripper orientations; default
                 SLERP by arc-length fraction (paper Eq. 7).
+            max_iterations: Overrides ``max_iterations`` of the config for this search.
 
         Returns:
             The plan.
@@ -386,7 +388,10 @@ class Planner:
                 objective.node_terms + costs.node_terms, objective.edge_terms + costs.edge_terms
             )
         refine = self.cfg.refine_iterations if refine_iterations is None else refine_iterations
-        s = self._search(start, rng, objective, refine, feasible)
+        aim = self.goal_in_base if finish_at is None else _vec(finish_at, 3, "finish_at")
+        s = self._search(
+            start, rng, objective, refine, feasible, max_iterations or self.cfg.max_iterations, aim
+        )
         path = [s.goal_node]
         while s.parent[path[-1]] >= 0:
             path.append(int(s.parent[path[-1]]))
@@ -436,6 +441,7 @@ class Planner:
         costs: Objective | None = None,
         finish_at: np.ndarray | None = None,
         orientations: OrientationFn | None = None,
+        max_iterations: int | None = None,
     ) -> Plan:
         """Force-aware replanning: from the current grasp pose, away from all failed paths, to the goal.
 
@@ -445,7 +451,7 @@ class Planner:
             failed_paths: All earlier paths that exceeded the force bound, each (m, 3) [m]; their penalties
                 add up.
             rng: The only source of randomness.
-            quat_goal_xyzw, feasible_set, costs, finish_at, orientations: As :meth:`plan`.
+            quat_goal_xyzw, feasible_set, costs, finish_at, orientations, max_iterations: As :meth:`plan`.
 
         Returns:
             The new plan.
@@ -467,6 +473,7 @@ class Planner:
             costs=costs,
             finish_at=finish_at,
             orientations=orientations,
+            max_iterations=max_iterations,
         )
 
     # ------------------------------------------------------------------ the search
@@ -478,13 +485,15 @@ class Planner:
         objective: Objective,
         refine_it: int,
         feasible: FeasibleSet,
+        max_it: int,
+        aim: np.ndarray,
     ) -> SearchResult:
         """Compose the search's parts for this start and run it; raise NoPlanError if the goal was missed."""
         cfg = self.cfg
         t0 = time.perf_counter()
         timed = cfg.max_time_s is not None or cfg.refine_time_s > 0.0
         # Preallocated for the iteration budget (a timed search starts smaller and doubles as needed).
-        capacity = min(cfg.max_iterations + 1, 1 << 16) if timed else cfg.max_iterations + 1
+        capacity = min(max_it + 1, 1 << 16) if timed else max_it + 1
         inside = self._inside if feasible is self.feasible_set else StayInside(feasible, self.edges)
         # Start feasibility decides the rule: from a feasible start every node and edge must be feasible;
         # otherwise the downhill exit of the module docstring applies (slower, rare).
@@ -495,11 +504,11 @@ class Planner:
         accept = None if isinstance(feasible, BoxSet) else feasible.contains_points
         s = rrt_star(
             start,
-            goal_biased_samples(rng, self.lo, self.hi, self.goal_in_base, cfg.goal_bias, accept),
+            goal_biased_samples(rng, self.lo, self.hi, aim, cfg.goal_bias, accept),
             rule,
             objective,
             self._goal_ball,
-            Termination(cfg.max_iterations, cfg.max_time_s, refine_it, cfg.refine_time_s),
+            Termination(max_it, cfg.max_time_s, refine_it, cfg.refine_time_s),
             step_m=cfg.step_m,
             radius_m=cfg.neighbour_radius_m,
             origin=self.lo,
@@ -508,7 +517,7 @@ class Planner:
         )
         if s.goal_node < 0:
             it = s.iterations
-            why = "iterations" if it >= cfg.max_iterations else f"iterations ({cfg.max_time_s} s budget)"
+            why = "iterations" if it >= max_it else f"iterations ({cfg.max_time_s} s budget)"
             raise NoPlanError(
                 f"no plan ({self.variant}): the goal region (R = {cfg.goal_radius_m} m) was not reached in "
                 f"{it} {why}; tree of {s.nodes.shape[0]} nodes"

@@ -374,19 +374,22 @@ class Predictor:
             NoPlanError: even the estimate's mean predicts the goal region out of bounds (at once, with the
                 predicted minimum), or the search found no path.
         """
-        ucb = self.estimate.upper_n_m2(self.cfg.predictive.ucb_sigmas)
-        mean = self.estimate.mean_n_m2
+        p = self.cfg.predictive
+        ucb, mean = self.estimate.upper_n_m2(p.ucb_sigmas), self.estimate.mean_n_m2
         coarse = self._coarse(planner)
-        for ei in (ucb, mean):
-            why = coarse.no_way(p_start, ei, self.limit_n)
-            if why is None:
-                # Planned with less than the upper bound: provisional until the wrist has taught EI.
-                provisional = ei < ucb and not self.learned
-                self.learned = self.learned or provisional
-                return self._plan_at(
-                    planner, ei, p_start, q_start, rng, quat_goal_xyzw, failed_paths, provisional
-                )
-        raise NoPlanError(f"no plan (predictive): {why} (EI {mean:.2f} N m^2, its estimate)")
+        if coarse.no_way(p_start, ucb, self.limit_n) is None:
+            try:
+                args = (planner, ucb, p_start, q_start, rng, quat_goal_xyzw, failed_paths, False)
+                return self._plan_at(*args, max_iterations=p.ucb_max_iterations)
+            except NoPlanError:
+                pass  # a narrow way at the upper bound: plan with the mean instead
+        why = coarse.no_way(p_start, mean, self.limit_n)
+        if why is not None:
+            raise NoPlanError(f"no plan (predictive): {why} (EI {mean:.2f} N m^2, its estimate)")
+        # Planned with less than the upper bound: provisional, once, until the wrist has taught EI.
+        provisional = not self.learned
+        self.learned = True
+        return self._plan_at(planner, mean, p_start, q_start, rng, quat_goal_xyzw, failed_paths, provisional)
 
     def _plan_at(
         self,
@@ -398,6 +401,7 @@ class Predictor:
         q_goal: np.ndarray,
         failed_paths: Sequence[np.ndarray],
         provisional: bool,
+        max_iterations: int | None = None,
     ) -> PredictivePlan:
         force_set = self.force_set(planner, ei)
         feasible = Intersection(planner.feasible_set, force_set)
@@ -407,6 +411,7 @@ class Predictor:
             "feasible_set": feasible,
             "finish_at": target,
             "orientations": self.orientations,
+            "max_iterations": max_iterations,
         }
         if failed_paths:
             plan = planner.replan(_Pose(p_start, q_start), failed_paths, rng, **kwargs)  # type: ignore[arg-type]
