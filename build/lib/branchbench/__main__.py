@@ -1,3 +1,0 @@
-from branchbench.cli import app
-
-app(prog_name="branchbench")
