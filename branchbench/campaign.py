@@ -164,6 +164,14 @@ class CampaignSummary:
     wall_time_s: float
     outcomes: dict[str, int]
 
+    def describe(self) -> str:
+        """One line: ``12 trials (0 already done, 12 run) in 34.5 s: success 11, slip 1``."""
+        counts = ", ".join(f"{k} {v}" for k, v in self.outcomes.items() if v)
+        return (
+            f"{self.total} trials ({self.skipped} already done, {self.ran} run) in "
+            f"{self.wall_time_s:.1f} s: {counts}"
+        )
+
 
 def run_campaign(
     cfg: ExperimentConfig,

@@ -1,6 +1,8 @@
 """Command line: parse, load config, call the core, map errors to exit codes. Typer only.
 
-Every command takes ``--config`` (default ``configs/paper.toml``); its other flags override the config.
+Every command takes ``--config`` (a packaged config's name, default ``paper``, or a path to a TOML file) and
+``--set KEY=VALUE``; its other flags override the config. Nothing heavy is imported here (no numpy, pandas,
+pydantic, casadi or mujoco): each command imports what it needs in its body, so ``--help`` starts fast.
 A :class:`~branchbench.errors.BranchbenchError` or a bad flag becomes one line on stderr and its exit code
 (bad input: 2); Ctrl-C at any moment, start-up included (:mod:`branchbench.startup`), exits 130 with one
 line.
@@ -10,17 +12,19 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from typer.core import TyperGroup
 
-from branchbench.config import DEFAULT_CONFIG, ExperimentConfig, load_config, with_overrides
 from branchbench.errors import BranchbenchError, ConfigError
 from branchbench.startup import EXIT_INTERRUPTED, MESSAGE
+
+if TYPE_CHECKING:
+    from branchbench.config import ExperimentConfig
 
 
 def _click_exceptions() -> list[Any]:
@@ -87,7 +91,26 @@ def _root() -> None:
     N, Pa, rad; frames: the UR5 base frame unless an option says otherwise."""
 
 
-ConfigOpt = Annotated[Path, typer.Option("--config", "-c", help="Experiment TOML file.", show_default=True)]
+DEFAULT_CONFIG = "paper"  # branchbench.config.DEFAULT_CONFIG, not imported here (pydantic is slow to load)
+ConfigOpt = Annotated[
+    str,
+    typer.Option(
+        "--config",
+        "-c",
+        help="Experiment: a packaged config's name (paper, smoke, stiff, preloaded; `branchbench config "
+        "show`) or a path to a TOML file. Relative paths inside it are relative to the working directory.",
+        show_default=True,
+    ),
+]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="KEY=VALUE: set any config key (TOML value), repeatable, applied after --config and before "
+        "the other flags. E.g. --set branch.youngs_modulus_pa=4.8e9 --set sensing.threshold_n=30.",
+        show_default=False,
+    ),
+]
 SeedOpt = Annotated[
     int | None, typer.Option("--seed", min=0, help="Random seed, >= 0 (overrides the config).")
 ]
@@ -115,71 +138,15 @@ FLAG_OF = {
 """The flag behind each config override, named in messages instead of "command line"."""
 
 
-def load(config: Path, overrides: dict[str, Any] | None = None) -> ExperimentConfig:
-    """Load ``config`` and apply flag overrides (dotted keys; None values skipped)."""
-    cfg = load_config(config)
+def load(
+    config: str, overrides: dict[str, Any] | None = None, sets: list[str] | None = None
+) -> ExperimentConfig:
+    """Load ``config``, apply ``--set KEY=VALUE`` and then the flag overrides (dotted keys; None values
+    skipped)."""
+    from branchbench.config import apply_sets, load_config, parse_set, with_overrides
+
+    cfg = apply_sets(load_config(config), [parse_set(s) for s in sets or []])
     return with_overrides(cfg, overrides or {}, FLAG_OF)
-
-
-@contextmanager
-def phase_progress() -> Iterator[Callable[[str, int, int], None]]:
-    """A progress bar (on stderr) driven by ``callback(phase, done, total)``."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    bar = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    )
-    tasks: dict[str, Any] = {}
-
-    def update(phase: str, done: int, total: int) -> None:
-        if phase not in tasks:
-            tasks[phase] = bar.add_task(phase, total=total)
-        bar.update(tasks[phase], completed=done, total=total)
-
-    with bar:
-        yield update
-
-
-@contextmanager
-def campaign_progress() -> Iterator[Callable[[int, int, dict[str, int], dict[str, int]], None]]:
-    """A trials bar with per-variant successes (on stderr). It appears at the first update, i.e. once the
-    run directory has been checked, so that a refusal stays one line."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    bar = Progress(
-        TextColumn("trials"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        TextColumn("{task.fields[succ]}"),
-        console=Console(stderr=True),
-    )
-    tasks: list[Any] = []
-
-    def progress(done: int, total: int, succ: dict[str, int], done_v: dict[str, int]) -> None:
-        if not tasks:
-            bar.start()
-            tasks.append(bar.add_task("trials", total=total, succ=""))
-        text = "  ".join(f"{v}: {succ.get(v, 0)}/{n} ok" for v, n in sorted(done_v.items()))
-        bar.update(tasks[0], completed=done, total=total, succ=text)
-
-    try:
-        yield progress
-    except BaseException:
-        if tasks:  # leave the error (or "interrupted") as the only line: drop the bar
-            bar.live.transient = True
-            bar.remove_task(tasks[0])
-        raise
-    finally:
-        if tasks:
-            bar.stop()
 
 
 @app.command("safety-map")
@@ -193,6 +160,7 @@ def safety_map_cmd(
     out: Annotated[
         Path | None, typer.Option("--out", help="Output directory. Default: config (results/safety-map).")
     ] = None,
+    sets: SetOpt = None,
 ) -> None:
     """Classify random grasp end-points into safe / caution / risky zones (paper Fig. 4).
 
@@ -202,11 +170,13 @@ def safety_map_cmd(
     """
     with user_errors():
         from branchbench.atomic import ensure_dir
+        from branchbench.progress import phase_progress
         from branchbench.report_safety_map import write_safety_map_outputs
 
         cfg = load(
             config,
             {"safety_map.samples": samples, "safety_map.seed": seed, "safety_map.out_dir": out},
+            sets,
         )
         ensure_dir(cfg.safety_map.out_dir)
         with phase_progress() as progress:
@@ -279,25 +249,22 @@ def plan_cmd(
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Figure to write (default: OUT with suffix .png).")
     ] = None,
+    sets: SetOpt = None,
 ) -> None:
     """Plan the grasp point from a start to the goal region with constrained RRT* (paper Alg. 1) and write
     the waypoint file and a Fig. 5a-like figure (path, gripper frames, tree, goal region, reach sphere).
 
     The seed defaults to campaign.seed. No path within the budget: exit code 4, no file written.
     """
-    import numpy as np
-
-    from branchbench.plan_figure import plan_figure
-    from branchbench.plan_file import PlanFile, save_plan
-    from branchbench.rig import TrialRig
-
     with user_errors():
         import numpy as np
 
+        from branchbench.config import with_overrides
         from branchbench.plan_figure import plan_figure
         from branchbench.plan_file import PlanFile, save_plan
+        from branchbench.rig import TrialRig
 
-        cfg = load(config, {"planner.variant": variant})
+        cfg = load(config, {"planner.variant": variant}, sets)
         p_start, start_index = _plan_point(start, "start", list(cfg.campaign.starts_m))
         if goal is not None:  # the goal orientation and the camera follow the goal
             cfg = with_overrides(cfg, {"campaign.goal_m": _plan_point(goal, "goal", None)[0]})
@@ -375,6 +342,7 @@ def execute_cmd(
             "sensing.threshold_n). Default: open loop.",
         ),
     ] = False,
+    sets: SetOpt = None,
 ) -> None:
     """Follow a plan in the MuJoCo UR5 + branch scene: open loop, or closed loop with --replan.
 
@@ -386,7 +354,7 @@ def execute_cmd(
         from branchbench.execute import execute_closed_loop, execute_plan
         from branchbench.plan_file import load_plan
 
-        cfg = load(config)
+        cfg = load(config, sets=sets)
         pf = load_plan(plan)
         run = execute_closed_loop if replan else execute_plan
         outputs = run(cfg, pf, out, start_index=start, seed=seed, video_path=video, plan_path=plan)
@@ -426,44 +394,55 @@ def _check_executor(executor: str, address: str | None, workers: int | None) -> 
         raise ConfigError(f"--workers {workers}: more than {most} worker processes on this machine")
 
 
+VariantsOpt = Annotated[
+    str | None,
+    typer.Option(help="Comma-separated planner variants: baseline,informed,force-aware. Default: config."),
+]
+StartsOpt = Annotated[
+    str | None, typer.Option(help="Comma-separated 1-based start indices (campaign.starts_m). Default: all.")
+]
+TrialsOpt = Annotated[int | None, typer.Option(min=1, help="Trials per start. Default: config (10).")]
+WorkersOpt = Annotated[
+    int | None, typer.Option(min=1, help="Worker processes. Default: the number of cores.")
+]
+ExecutorOpt = Annotated[
+    str, typer.Option(help="'local' (process pool) or 'dask' (dask.distributed; optional extra).")
+]
+AddressOpt = Annotated[
+    str | None,
+    typer.Option(help="Dask scheduler address, e.g. tcp://HOST:8786. Default: a LocalCluster."),
+]
+ResumeOpt = Annotated[
+    bool,
+    typer.Option(
+        "--resume/--fresh",
+        help="--resume (default) runs only the trials missing from DIR/trials.csv; --fresh deletes the "
+        "directory's trials, MCAPs and run.json first.",
+    ),
+]
+
+
+def _variant_list(text: str | None) -> list[str] | None:
+    return [v.strip() for v in text.split(",")] if text else None
+
+
 @app.command("run-trials")
 def run_trials_cmd(
     config: ConfigOpt = DEFAULT_CONFIG,
-    variants: Annotated[
-        str | None,
-        typer.Option(
-            help="Comma-separated planner variants: baseline,informed,force-aware. Default: config."
-        ),
-    ] = None,
-    starts: Annotated[
-        str | None,
-        typer.Option(help="Comma-separated 1-based start indices (campaign.starts_m). Default: all."),
-    ] = None,
-    trials: Annotated[int | None, typer.Option(min=1, help="Trials per start. Default: config (10).")] = None,
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Worker processes. Default: the number of cores.")
-    ] = None,
-    executor: Annotated[
-        str, typer.Option(help="'local' (process pool) or 'dask' (dask.distributed; optional extra).")
-    ] = "local",
-    address: Annotated[
-        str | None,
-        typer.Option(help="Dask scheduler address, e.g. tcp://HOST:8786. Default: a LocalCluster."),
-    ] = None,
+    variants: VariantsOpt = None,
+    starts: StartsOpt = None,
+    trials: TrialsOpt = None,
+    workers: WorkersOpt = None,
+    executor: ExecutorOpt = "local",
+    address: AddressOpt = None,
     seed: Annotated[
         int | None, typer.Option(min=0, help="Campaign seed, >= 0 (overrides campaign.seed).")
     ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Campaign directory. Default: config (results/paper).")
     ] = None,
-    resume: Annotated[
-        bool,
-        typer.Option(
-            "--resume/--fresh",
-            help="--resume (default) runs only the trials missing from DIR/trials.csv; --fresh deletes the "
-            "directory's trials, MCAPs and run.json first.",
-        ),
-    ] = True,
+    resume: ResumeOpt = True,
+    sets: SetOpt = None,
 ) -> None:
     """Run every (variant, start, trial) of the campaign: trials.csv, run.json and one MCAP per trial.
 
@@ -473,13 +452,11 @@ def run_trials_cmd(
     with user_errors():
         _check_executor(executor, address, workers)
         from branchbench.campaign import run_campaign, trial_specs
+        from branchbench.progress import campaign_progress
 
-        cfg = load(config, {"campaign.seed": seed, "campaign.out_dir": out})
+        cfg = load(config, {"campaign.seed": seed, "campaign.out_dir": out}, sets)
         specs = trial_specs(
-            cfg,
-            variants=[v.strip() for v in variants.split(",")] if variants else None,
-            starts=_int_list(starts, "--starts"),
-            trials=trials,
+            cfg, variants=_variant_list(variants), starts=_int_list(starts, "--starts"), trials=trials
         )
         with campaign_progress() as progress:
             summary = run_campaign(
@@ -492,12 +469,66 @@ def run_trials_cmd(
                 fresh=not resume,
                 progress=progress,
             )
-        counts = ", ".join(f"{k} {v}" for k, v in summary.outcomes.items() if v)
-        typer.echo(
-            f"{summary.total} trials ({summary.skipped} already done, {summary.ran} run) in "
-            f"{summary.wall_time_s:.1f} s: {counts}"
-        )
+        typer.echo(summary.describe())
         typer.echo(f"wrote {summary.out_dir / 'trials.csv'} and {summary.out_dir / 'mcap'}/")
+
+
+@app.command("sweep")
+def sweep_cmd(
+    sets: Annotated[
+        list[str],
+        typer.Option(
+            "--set",
+            help="KEY=V1,V2,...: a swept config key and its values (TOML values; commas inside [...] or "
+            "quotes do not split), repeatable: the grid is every combination. KEY=V (one value) sets a key "
+            "for every point.",
+            show_default=False,
+        ),
+    ],
+    config: ConfigOpt = DEFAULT_CONFIG,
+    variants: VariantsOpt = None,
+    starts: StartsOpt = None,
+    trials: TrialsOpt = None,
+    workers: WorkersOpt = None,
+    executor: ExecutorOpt = "local",
+    address: AddressOpt = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="Sweep directory: sweep.json and one run directory per point.")
+    ] = Path("results/sweep"),
+    resume: ResumeOpt = True,
+) -> None:
+    """Run a campaign at every point of a grid of config values (a parameter sweep).
+
+    Each point is a run-trials campaign in its own directory OUT/KEY=VALUE[,KEY2=VALUE2], with the same
+    executors, resume and checks; OUT/sweep.json records the sweep. `branchbench report OUT` plots it. E.g. branchbench sweep --config paper --set branch.youngs_modulus_pa=3.4e9,6.8e9,13.6e9 --trials 2
+    """
+    with user_errors():
+        _check_executor(executor, address, workers)
+        from branchbench.config import parse_set
+        from branchbench.progress import campaign_progress
+        from branchbench.sweep import plan_sweep, run_sweep
+
+        sweep = plan_sweep(
+            load(config),
+            [parse_set(s, many=True) for s in sets],
+            out,
+            variants=_variant_list(variants),
+            starts=_int_list(starts, "--starts"),
+            trials=trials,
+        )
+        typer.echo(f"sweep of {len(sweep.points)} points in {out}")
+        summaries = run_sweep(
+            sweep,
+            workers=workers,
+            executor=executor,
+            address=address,
+            fresh=not resume,
+            progress=lambda i, point: campaign_progress(f"[{i}/{len(sweep.points)}] {point.name}"),
+            on_point=lambda i, point, s: typer.echo(
+                f"[{i}/{len(sweep.points)}] {point.name}: {s.describe()}"
+            ),
+        )
+        typer.echo(f"{sum(s.total for s in summaries)} trials in {len(summaries)} points; wrote {out}/")
 
 
 @app.command("report")
@@ -507,9 +538,11 @@ def report_cmd(
     ] = Path("results/paper"),
     out: Annotated[Path | None, typer.Option("--out", help="Report directory [default: DIR/report].")] = None,
     config: Annotated[
-        Path | None,
+        str | None,
         typer.Option(
-            "--config", "-c", help="Config for goal, force bound and slip force when DIR has no run.json."
+            "--config",
+            "-c",
+            help="Config (name or path) for goal, force bound and slip force when DIR has no run.json.",
         ),
     ] = None,
     variant: Annotated[
@@ -528,6 +561,8 @@ def report_cmd(
     replanned_paths.png, paths.png and summary.md (the paper's claims checked against the run).
 
     Works on a run-trials directory or on a directory of ROS 2 MCAP bags from a real robot (see README).
+    On a sweep directory (sweep.json) it writes sweep.csv, sweep.md and sweep.png: success rate (Wilson
+    95 % interval), peak force and replans against each swept value, per variant.
     """
     with user_errors():
         from branchbench.report import build_report
@@ -540,6 +575,42 @@ def report_cmd(
         for note in result.notes:
             typer.echo(f"note: {note}")
         for p in result.paths:
+            typer.echo(f"wrote {p}")
+
+
+config_app = typer.Typer(
+    name="config",
+    cls=_OneLineErrors,
+    help="Show a resolved config, or copy the packaged configs out for editing.",
+    no_args_is_help=True,
+)
+app.add_typer(config_app)
+
+
+@config_app.command("show")
+def config_show_cmd(config: ConfigOpt = DEFAULT_CONFIG, sets: SetOpt = None) -> None:
+    """Print the config as TOML, resolved: `extends` merged, --set applied, every key (defaults too).
+
+    The output is a complete config: `branchbench config show --set ... > my.toml` and `--config my.toml`
+    give the same experiment.
+    """
+    with user_errors():
+        from branchbench.config_toml import config_toml
+
+        typer.echo(config_toml(load(config, sets=sets), config, sets or []), nl=False)
+
+
+@config_app.command("init")
+def config_init_cmd(
+    directory: Annotated[Path, typer.Argument(help="Directory to copy into (created if absent).")],
+) -> None:
+    """Copy the packaged configs (paper.toml, smoke.toml, ... and foxglove-layout.json) into DIRECTORY, to
+    edit and use with --config DIRECTORY/NAME.toml (their `extends` then names the copies). Refuses to
+    overwrite: if any of the files is there already, nothing is copied."""
+    with user_errors():
+        from branchbench.packaged import copy_configs_to
+
+        for p in copy_configs_to(directory):
             typer.echo(f"wrote {p}")
 
 

@@ -4,9 +4,19 @@ One TOML file describes a whole experiment. Every section is a frozen pydantic m
 ``extra="forbid"``, so a misspelt key is an error rather than a silently ignored value. Units are in
 each field's description (and in the field name where it carries one: ``_m``, ``_s``, ``_n``, ``_pa``).
 
-A file may start with ``extends = "other.toml"`` (relative to itself): its tables are merged over the
-other file's, key by key. Load with :func:`load_config`; apply command-line flags with
-:func:`with_overrides`, which re-validates.
+Where a config comes from (:func:`load_config`): ``paper`` (a word: no ``/``, no ``.toml``) is a config
+shipped with the package (:mod:`branchbench.packaged`); anything else is a path. A file may start with
+``extends = "other.toml"``: a path relative to the file itself, or a packaged config's name
+(``extends = "paper"``); its tables are merged over the other config's, key by key.
+
+**Paths inside a config** (:data:`PATH_FIELDS`: ``model.cache_dir``, ``safety_map.out_dir``,
+``campaign.out_dir``) are relative to the **working directory** of the command, like ``--out`` and every
+other path on the command line; they are kept as written, so a config (and the ``run.json`` that records it)
+means the same on any machine. The rule is the same for a packaged config, a file in ``configs/`` and a
+``--set``: ``branchbench run-trials --config paper`` run from ``~/exp`` writes ``~/exp/results/paper``.
+
+Apply command-line flags with :func:`with_overrides`, and ``--set KEY=VALUE`` with :func:`apply_sets`
+(:func:`parse_set` reads one, with several values for a sweep); both re-validate.
 """
 
 from __future__ import annotations
@@ -15,6 +25,8 @@ import hashlib
 import json
 import math
 import tomllib
+from dataclasses import dataclass
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
@@ -33,7 +45,8 @@ from branchbench.errors import ConfigError
 Vec3 = Annotated[tuple[float, float, float], Field(description="3-vector [m]")]
 Quat = Annotated[tuple[float, float, float, float], Field(description="unit quaternion x, y, z, w")]
 
-DEFAULT_CONFIG = Path("configs/paper.toml")
+DEFAULT_CONFIG = "paper"
+"""The packaged config used when ``--config`` is not given."""
 
 MAX_EXTENDS_DEPTH = 16
 """Longest ``extends`` chain accepted (a deeper one is surely a mistake, and would exhaust the stack)."""
@@ -504,39 +517,83 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> Experiment
         raise ConfigError(_format_validation_error(source, err)) from None
 
 
-def load_config(path: str | Path = DEFAULT_CONFIG) -> ExperimentConfig:
-    """Read and validate a TOML experiment file.
+def load_config(config: str | Path = DEFAULT_CONFIG) -> ExperimentConfig:
+    """Read and validate an experiment: a packaged config by name (``"paper"``) or a TOML file by path.
+
+    A ``str`` without a path separator and without the ``.toml`` ending is a name
+    (:func:`branchbench.packaged.is_config_name`); anything else, and every ``Path``, is a path (relative
+    paths from the working directory).
 
     Raises:
-        ConfigError: missing file, TOML syntax error, unknown key, wrong type or out-of-range value.
+        ConfigError: unknown name, missing file, TOML syntax error, unknown key, wrong type or out-of-range
+            value.
     """
-    path = Path(path)
-    return config_from_dict(_read_toml(path, chain=()), source=str(path))
+    source = _locate(config, None)
+    return config_from_dict(_read_toml(source, chain=()), source=source.label)
 
 
-def _read_toml(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
-    """TOML of ``path`` merged over the file its top-level ``extends`` names (relative to it)."""
-    if not path.is_file():
-        where = f" (extended by {chain[-1]})" if chain else ""
-        what = "not a regular file" if path.exists() else "config file not found"
-        raise ConfigError(f"{path}: {what}{where}")
+@dataclass(frozen=True)
+class _Source:
+    """Where a config's text comes from: a file, or a file of the package (``packaged``)."""
+
+    label: str  # for messages: the path as given, or "paper.toml (packaged)"
+    file: Path | Traversable
+    packaged: bool
+
+    @property
+    def identity(self) -> str:
+        return f"packaged:{self.label}" if self.packaged else str(Path(str(self.file)).resolve())
+
+
+def _locate(ref: str | Path, referrer: _Source | None) -> _Source:
+    """The config ``ref`` names: a packaged name, or a path (relative to the referring file, for
+    ``extends``, else to the working directory). A relative path in a packaged file is a file of the
+    package (``extends = "paper.toml"`` works in the package as in ``configs/``)."""
+    from branchbench import packaged
+
+    if isinstance(ref, str) and packaged.is_config_name(ref):
+        entry = packaged.config_file(ref)
+        return _Source(entry.name + " (packaged)", entry, True)
+    path = Path(ref)
+    if referrer is not None and referrer.packaged and not path.is_absolute():
+        if len(path.parts) != 1:
+            raise ConfigError(f"{referrer.label}: extends: {ref}: not a file of the package")
+        entry = packaged.config_file(path.name)
+        return _Source(entry.name + " (packaged)", entry, True)
+    if referrer is not None:
+        path = (Path(str(referrer.file)).parent / path).resolve()
+    return _Source(str(path), path, False)
+
+
+def _read_toml(source: _Source, chain: tuple[_Source, ...]) -> dict[str, Any]:
+    """TOML of ``source`` merged over the config its top-level ``extends`` names (:func:`_locate`)."""
+    file = source.file
+    if not file.is_file():
+        where = f" (extended by {chain[-1].label})" if chain else ""
+        what = "not a regular file" if isinstance(file, Path) and file.exists() else "config file not found"
+        raise ConfigError(f"{source.label}: {what}{where}")
     if len(chain) >= MAX_EXTENDS_DEPTH:
-        raise ConfigError(f"{chain[0]}: extends: chain deeper than {MAX_EXTENDS_DEPTH} files (at {path})")
+        raise ConfigError(
+            f"{chain[0].label}: extends: chain deeper than {MAX_EXTENDS_DEPTH} files (at {source.label})"
+        )
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: TOML syntax error: {err}") from None
+        raise ConfigError(f"{source.label}: TOML syntax error: {err}") from None
     except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{path}: cannot read: {err}") from None
+        raise ConfigError(f"{source.label}: cannot read: {err}") from None
     parent = data.pop("extends", None)
     if parent is None:
         return data
     if not isinstance(parent, str):
-        raise ConfigError(f"{path}: extends: expected a file name")
-    parent_path = (path.parent / parent).resolve()
-    if parent_path in chain or parent_path == path.resolve():
-        raise ConfigError(f"{path}: extends: circular reference to {parent}")
-    return _deep_merge(_read_toml(parent_path, (*chain, path.resolve())), data)
+        raise ConfigError(f"{source.label}: extends: expected a file name or a packaged config's name")
+    try:
+        parent_source = _locate(parent, source)
+    except ConfigError as err:
+        raise ConfigError(f"{source.label}: extends: {err}") from None
+    if parent_source.identity in {s.identity for s in (*chain, source)}:
+        raise ConfigError(f"{source.label}: extends: circular reference to {parent}")
+    return _deep_merge(_read_toml(parent_source, (*chain, source)), data)
 
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -569,3 +626,94 @@ def with_overrides(
         return ExperimentConfig.model_validate(data)
     except ValidationError as err:
         raise ConfigError(_format_validation_error("command line", err, flags)) from None
+
+
+# ----------------------------------------------------------------------------------- --set KEY=VALUE
+PATH_FIELDS = tuple(
+    f"{section}.{name}"
+    for section, sfield in ExperimentConfig.model_fields.items()
+    for name, field in sfield.annotation.model_fields.items()  # type: ignore[union-attr]
+    if field.annotation is Path
+)
+"""Every path field, dotted; each is relative to the working directory (module docstring)."""
+
+
+@dataclass(frozen=True)
+class SetArg:
+    """One ``--set KEY=V1[,V2...]``: the dotted key, the values as written and as parsed (TOML)."""
+
+    key: str
+    texts: tuple[str, ...]
+    values: tuple[Any, ...]
+
+
+def _check_key(key: str, flag: str) -> None:
+    """Refuse a dotted key that is not ``section.field`` of the config, listing the valid choices."""
+    parts = key.split(".")
+    sections = ExperimentConfig.model_fields
+    if parts[0] not in sections:
+        raise ConfigError(f"{flag} {key}: unknown section {parts[0]!r} (sections: {', '.join(sections)})")
+    fields = sections[parts[0]].annotation.model_fields  # type: ignore[union-attr]
+    if len(parts) == 1:
+        raise ConfigError(f"{flag} {key}: a section, not a key (e.g. {key}.{next(iter(fields))})")
+    if len(parts) > 2 or parts[1] not in fields:
+        raise ConfigError(f"{flag} {key}: unknown key (keys of {parts[0]}: {', '.join(fields)})")
+
+
+def split_values(text: str) -> list[str]:
+    """Split ``V1,V2,...`` at the commas that are outside brackets and quotes (``[1,2],[3,4]`` is two)."""
+    parts, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return [s.strip() for s in parts]
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: TOML (``6.8e9``, ``true``, ``[0.4, 0.2, 0.3]``, ``"x"``), else the bare text as a
+    string (``force-aware``, ``results/x``)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_set(text: str, flag: str = "--set", many: bool = False) -> SetArg:
+    """Read ``KEY=VALUE`` (``many``: ``KEY=V1,V2,...``).
+
+    Raises:
+        ConfigError: no ``=``, an unknown key, an empty or (without ``many``) several values.
+    """
+    key, sep, rhs = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        example = "branch.youngs_modulus_pa=4.8e9,6.8e9" if many else "branch.youngs_modulus_pa=6.8e9"
+        raise ConfigError(f"{flag} {text!r}: expected KEY=VALUE, e.g. {flag} {example}")
+    _check_key(key, flag)
+    texts = split_values(rhs) if many else [rhs.strip()]
+    if any(t == "" for t in texts):
+        raise ConfigError(f"{flag} {text!r}: empty value")
+    if len(set(texts)) != len(texts):
+        raise ConfigError(f"{flag} {text!r}: a value is given twice")
+    return SetArg(key, tuple(texts), tuple(parse_value(t) for t in texts))
+
+
+def apply_sets(cfg: ExperimentConfig, sets: list[SetArg] | tuple[SetArg, ...]) -> ExperimentConfig:
+    """``cfg`` with each single-valued :class:`SetArg` applied (later ones win), re-validated; a bad value
+    is named by its ``--set``."""
+    keys = [s.key for s in sets]
+    if len(set(keys)) != len(keys):
+        twice = next(k for k in keys if keys.count(k) > 1)
+        raise ConfigError(f"--set {twice}: given twice")
+    flags = {s.key: f"--set {s.key}={s.texts[0]}" for s in sets}
+    return with_overrides(cfg, {s.key: s.values[0] for s in sets}, flags)

@@ -74,3 +74,55 @@ def test_safety_map_writes_outputs(tmp_path: Path) -> None:
     assert res2.exit_code == 0
     again = pd.read_csv(out / "b" / "safety_map.csv")
     pd.testing.assert_frame_equal(table.drop(columns="solve_ms"), again.drop(columns="solve_ms"))
+
+
+def test_cli_module_imports_nothing_heavy() -> None:
+    """`branchbench --help` stays fast because importing the CLI loads none of the heavy libraries; each
+    command imports them in its body (timing itself is scripts/bench_cli.py's)."""
+    import subprocess
+    import sys
+
+    heavy = ("numpy", "pandas", "pydantic", "casadi", "mujoco", "matplotlib", "scipy", "rich", "pinocchio")
+    code = f"import sys, branchbench.cli; print([m for m in {heavy!r} if m in sys.modules])"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert res.stdout.strip() == "[]"
+
+
+def test_config_show_prints_the_resolved_config(tmp_path: Path) -> None:
+    res = runner.invoke(
+        app, ["config", "show", "--config", "smoke", "--set", "branch.youngs_modulus_pa=4.8e9"]
+    )
+    assert res.exit_code == 0, res.output
+    assert "youngs_modulus_pa = 4800000000.0" in res.output and "trials_per_start = 2" in res.output
+    shown = tmp_path / "shown.toml"
+    shown.write_text(res.output)
+    again = runner.invoke(app, ["config", "show", "--config", str(shown)])
+    assert again.output.splitlines()[1:] == res.output.splitlines()[1:]  # same config (but the first line)
+
+
+def test_config_init_copies_then_refuses(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["config", "init", str(tmp_path / "cfg")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "cfg" / "paper.toml").is_file() and "wrote" in res.output
+    res = runner.invoke(app, ["config", "init", str(tmp_path / "cfg")])
+    assert res.exit_code == 2
+    assert res.output.strip().startswith("branchbench: error:") and "already exists" in res.output
+    assert len(res.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["config", "show", "--config", "papr"], "papr: no packaged config of that name"),
+        (["config", "show", "--set", "branch.radius=1"], "--set branch.radius: unknown key"),
+        (["config", "show", "--set", "nokey"], "expected KEY=VALUE"),
+        (["safety-map", "--set", "safety_map.samples=0"], "--set safety_map.samples=0 (safety_map.samples)"),
+        (["run-trials", "--config", "nope", "--trials", "1"], "nope: no packaged config"),
+        (["run-trials", "--set", "campaign.trials_per_start=x"], "campaign.trials_per_start"),
+    ],
+)
+def test_bad_config_name_or_set_is_one_line_exit_2(argv: list[str], needle: str) -> None:
+    res = runner.invoke(app, argv)
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    assert lines[0].startswith("branchbench: error:") and needle in lines[0], lines[0]

@@ -6,7 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from branchbench.config import ExperimentConfig, load_config, with_overrides
+from branchbench.config import (
+    PATH_FIELDS,
+    ExperimentConfig,
+    apply_sets,
+    load_config,
+    parse_set,
+    split_values,
+    with_overrides,
+)
 from branchbench.errors import ConfigError
 
 PAPER = Path("configs/paper.toml")
@@ -113,3 +121,116 @@ def test_stiff_variation_extends_paper() -> None:
     assert stiff.branch.youngs_modulus_pa > paper.branch.youngs_modulus_pa
     assert stiff.campaign.starts_m == paper.campaign.starts_m and stiff.campaign.youngs_modulus_jitter > 0
     assert str(stiff.campaign.out_dir) != str(paper.campaign.out_dir)
+
+
+# --- packaged configs, names and extends --------------------------------------------------------------
+
+
+def test_a_name_is_the_packaged_config_and_a_path_is_a_file(tmp_path: Path, monkeypatch) -> None:
+    """`paper` is the packaged config wherever the command runs; `paper.toml` is a file of that name."""
+    repo_paper = PAPER.resolve()
+    monkeypatch.chdir(tmp_path)
+    assert load_config("paper").digest() == load_config(repo_paper).digest()
+    assert load_config().digest() == load_config("paper").digest()  # the default
+    with pytest.raises(ConfigError, match="paper.toml: config file not found"):
+        load_config("paper.toml")  # a path in the working directory, which has none
+    (tmp_path / "paper.toml").write_text("[branch]\nradius_m = 0.004\n")
+    assert load_config("paper.toml").branch.radius_m == 0.004
+
+
+def test_unknown_name_lists_the_packaged_configs() -> None:
+    with pytest.raises(
+        ConfigError, match=r"nope: no packaged config .*packaged: paper, preloaded, smoke, stiff"
+    ):
+        load_config("nope")
+
+
+def test_packaged_configs_extend_their_siblings() -> None:
+    """smoke.toml says `extends = "paper.toml"`: in the package that is the packaged paper.toml."""
+    for name in ("smoke", "stiff", "preloaded"):
+        assert load_config(name).digest() == load_config(f"configs/{name}.toml").digest()
+
+
+def test_a_file_outside_extends_a_packaged_config_by_name(tmp_path: Path) -> None:
+    child = tmp_path / "mine.toml"
+    child.write_text('extends = "smoke"\n[branch]\nyoungs_modulus_pa = 4.8e9\n')
+    cfg = load_config(child)
+    assert cfg.branch.youngs_modulus_pa == 4.8e9
+    assert cfg.campaign.trials_per_start == load_config("smoke").campaign.trials_per_start
+    child.write_text('extends = "smoky"\n')
+    with pytest.raises(ConfigError, match=r"mine.toml: extends: smoky: no packaged config"):
+        load_config(child)
+
+
+# --- the path rule ----------------------------------------------------------------------------------
+
+
+def test_paths_in_a_config_are_relative_to_the_working_directory(tmp_path: Path, monkeypatch) -> None:
+    """Every Path field is kept as written and means the same as --out: relative to where the command
+    runs, whichever directory the config file is in (and for a packaged config)."""
+    assert set(PATH_FIELDS) == {"model.cache_dir", "safety_map.out_dir", "campaign.out_dir"}
+    sub = tmp_path / "deep" / "configs"
+    sub.mkdir(parents=True)
+    body = '[model]\ncache_dir = "c"\n[safety_map]\nout_dir = "s"\n[campaign]\nout_dir = "o"\n'
+    (sub / "x.toml").write_text(body)
+    monkeypatch.chdir(tmp_path)
+    cfg = load_config("deep/configs/x.toml")
+    for key in PATH_FIELDS:
+        section, name = key.split(".")
+        value = getattr(getattr(cfg, section), name)
+        assert not value.is_absolute() and value.resolve().parent == tmp_path, key
+    assert load_config("paper").campaign.out_dir == Path("results/paper")
+
+
+# --- --set ------------------------------------------------------------------------------------------
+
+
+def test_set_parses_toml_values_and_bare_words() -> None:
+    cfg = load_config("paper")
+    sets = [
+        parse_set("branch.youngs_modulus_pa=4.8e9"),
+        parse_set("planner.variant=baseline"),
+        parse_set("campaign.goal_m=[0.4, -0.4, 0.3]"),
+        parse_set("sensing.tare=false"),
+        parse_set("campaign.out_dir=results/x"),
+    ]
+    new = apply_sets(cfg, sets)
+    assert new.branch.youngs_modulus_pa == 4.8e9 and new.planner.variant == "baseline"
+    assert new.campaign.goal_m == (0.4, -0.4, 0.3) and new.sensing.tare is False
+    assert new.campaign.out_dir == Path("results/x")
+
+
+def test_set_with_several_values_splits_outside_brackets_and_quotes() -> None:
+    s = parse_set("campaign.goal_m=[0.4,0.2,0.3],[0.5,0.2,0.3]", many=True)
+    assert s.values == ([0.4, 0.2, 0.3], [0.5, 0.2, 0.3]) and s.texts == ("[0.4,0.2,0.3]", "[0.5,0.2,0.3]")
+    assert split_values('"a,b",c') == ['"a,b"', "c"]
+
+
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("branch", "expected KEY=VALUE"),
+        ("=3", "expected KEY=VALUE"),
+        ("robot.speed=1", "unknown section 'robot' (sections: scene, branch"),
+        ("branch=1", "a section, not a key"),
+        ("branch.radius=1", "unknown key (keys of branch: grasp_arc_length_m"),
+        ("branch.radius_m.x=1", "unknown key"),
+        ("branch.radius_m=", "empty value"),
+        ("branch.radius_m=-1", "--set branch.radius_m=-1 (branch.radius_m): Input should be greater than 0"),
+        ("branch.radius_m=nan", "Input should be a finite number"),
+        ("branch.radius_m=true", "true/false given where a number is expected"),
+        ("planner.variant=magic", "Input should be 'baseline', 'informed' or 'force-aware'"),
+        ("campaign.goal_m=[1,2]", "campaign.goal_m"),
+    ],
+)
+def test_bad_set_is_one_clear_error(text: str, needle: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        apply_sets(load_config("smoke"), [parse_set(text)])
+    assert needle in str(err.value)
+
+
+def test_set_twice_is_refused() -> None:
+    with pytest.raises(ConfigError, match="given twice"):
+        apply_sets(
+            load_config("smoke"), [parse_set("branch.radius_m=0.005"), parse_set("branch.radius_m=0.004")]
+        )
