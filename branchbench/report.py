@@ -602,6 +602,10 @@ def build_report(
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputFileError(f"{run_dir}: run directory not found")
+    if (run_dir / "sweep.json").exists() or (run_dir / "sweep.json").is_symlink():
+        from branchbench.report_sweep import build_sweep_report  # a sweep: sweep.csv, sweep.md, sweep.png
+
+        return build_sweep_report(run_dir, out_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
     ensure_dir(out, follow_symlink=out_dir is not None, what="report directory")
     ctx = load_context(run_dir, config)
