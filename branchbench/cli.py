@@ -500,7 +500,9 @@ def sweep_cmd(
     """Run a campaign at every point of a grid of config values (a parameter sweep).
 
     Each point is a run-trials campaign in its own directory OUT/KEY=VALUE[,KEY2=VALUE2], with the same
-    executors, resume and checks; OUT/sweep.json records the sweep. `branchbench report OUT` plots it. E.g. branchbench sweep --config paper --set branch.youngs_modulus_pa=3.4e9,6.8e9,13.6e9 --trials 2
+    executors, resume and checks; OUT/sweep.json records the sweep. `branchbench report OUT` plots it.
+
+    E.g. branchbench sweep --config paper --set branch.youngs_modulus_pa=3.4e9,6.8e9,13.6e9 --trials 2
     """
     with user_errors():
         _check_executor(executor, address, workers)
@@ -516,7 +518,6 @@ def sweep_cmd(
             starts=_int_list(starts, "--starts"),
             trials=trials,
         )
-        typer.echo(f"sweep of {len(sweep.points)} points in {out}")
         summaries = run_sweep(
             sweep,
             workers=workers,

@@ -14,7 +14,7 @@ by running the same command: finished points are skipped trial by trial. A diffe
 ``DIR`` is refused (``--fresh`` starts over, or use another ``--out``).
 
 Directory names are the keys with the values as typed on the command line (``branch.youngs_modulus_pa=
-6.8e9``); characters other than letters, digits and ``._+-`` become ``_``.
+6.8e9``); each run of characters other than letters, digits and ``._+-`` becomes one ``_``.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from branchbench.errors import ConfigError, InputFileError
 SWEEP_JSON = "sweep.json"
 MAX_POINTS = 1000
 """Largest grid accepted (more is surely a typo in a --set)."""
-_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]")
+_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
 _MAX_NAME = 200
 
 
@@ -86,7 +86,7 @@ class Sweep:
 
 
 def point_name(texts: dict[str, str]) -> str:
-    """``key=value,key2=value2`` with unsafe characters of the values replaced by ``_``."""
+    """``key=value,key2=value2``, each run of unsafe characters in a value replaced by one ``_``."""
     return ",".join(f"{k}={_UNSAFE.sub('_', v)}" for k, v in texts.items())
 
 
@@ -149,7 +149,7 @@ def _check_distinct(points: list[SweepPoint]) -> None:
             raise ConfigError(f"sweep: directory name {p.name[:60]}... is longer than {_MAX_NAME} characters")
         if p.name in names:
             raise ConfigError(
-                f"sweep: points {names[p.name].texts} and {p.texts} would share directory {p.name}"
+                f"sweep: points {names[p.name].texts} and {p.texts} would share the directory {p.name}"
             )
         digest = p.cfg.trials_digest()
         if digest in digests:
