@@ -1,6 +1,7 @@
 """Many trials: the (variant, start, trial) grid, executors (local processes or Dask), resume.
 
-The run directory (layout, lock, ``--fresh``, resume checks) is :mod:`branchbench.run_dir`.
+The run directory (layout, lock, ``--fresh``, resume checks) is :mod:`branchbench.run_dir`; Dask clusters
+without a shared filesystem are :mod:`branchbench.campaign_dask`.
 
 Every trial is a pure function of (config, spec): its seeds derive from the campaign seed and its
 (start, trial) numbers, so results do not depend on the worker count or the completion order, and
@@ -23,7 +24,7 @@ from typing import Any
 
 from branchbench.atomic import atomic_path
 from branchbench.config import ExperimentConfig
-from branchbench.errors import BranchbenchError, ConfigError, DiskFullError, OutputPathError
+from branchbench.errors import ConfigError, DiskFullError, OutputPathError
 from branchbench.run_dir import (
     MCAP_DIR,
     MCAP_TEMP_SUFFIX,
@@ -83,8 +84,14 @@ def _worker_context(cfg: ExperimentConfig) -> dict[str, Any]:
     return _WORKER
 
 
-def run_one(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, Any]:
-    """Run one trial in this process and write its MCAP atomically; returns the CSV row."""
+def run_one(
+    cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path, config_digest: str | None = None
+) -> dict[str, Any]:
+    """Run one trial in this process and write its MCAP atomically; returns the CSV row.
+
+    ``config_digest``: the digest the MCAP records (default ``cfg.digest()``; a Dask worker, whose cache
+    directory differs, records the client's).
+    """
     from branchbench.log import TrialLog
 
     rig = _worker_context(cfg)["rig"]
@@ -96,15 +103,19 @@ def run_one(cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path) -> dict[str, 
                 "start": str(spec.start),
                 "trial": str(spec.trial),
                 "seed": str(spec.seed),
-                "config_digest": cfg.digest(),
+                "config_digest": config_digest or cfg.digest(),
             },
         )
         result = rig.run(spec, log)
     return result.row()
 
 
-def _run_one_safe(
-    cfg: ExperimentConfig, spec: TrialSpec, out_dir: Path, parent_pid: int | None = None
+def run_one_safe(
+    cfg: ExperimentConfig,
+    spec: TrialSpec,
+    out_dir: Path,
+    parent_pid: int | None = None,
+    config_digest: str | None = None,
 ) -> dict[str, Any]:
     """:func:`run_one`, turning an unexpected exception into an ``error`` row (the campaign goes on).
 
@@ -117,14 +128,14 @@ def _run_one_safe(
 
         die_with_parent(parent_pid)
     try:
-        return run_one(cfg, spec, out_dir)
+        return run_one(cfg, spec, out_dir, config_digest)
     except (KeyboardInterrupt, DiskFullError, OutputPathError):
         raise
     except Exception as err:  # noqa: BLE001 (a trial must never take the campaign down)
-        return _error_row(cfg, spec, f"{type(err).__name__}: {err}")
+        return error_row(cfg, spec, f"{type(err).__name__}: {err}")
 
 
-def _error_row(cfg: ExperimentConfig, spec: TrialSpec, reason: str) -> dict[str, Any]:
+def error_row(cfg: ExperimentConfig, spec: TrialSpec, reason: str) -> dict[str, Any]:
     s = cfg.campaign.starts_m[spec.start - 1]
     return {
         **dict.fromkeys(TrialResult.__dataclass_fields__, float("nan")),
@@ -235,12 +246,21 @@ def _run_locked(
 
     workers = workers or os.cpu_count() or 1
     if todo:
-        _prebuild_cache(cfg)  # build the dense map once here; workers only read the cache
+        rig = _prebuild_cache(cfg)  # build the dense map once here; workers only read the cache
         if executor == "dask":
-            _run_dask(cfg, out_dir, todo, workers, address, record)
+            from branchbench.campaign_dask import run_dask
+
+            run_dask(
+                cfg,
+                todo,
+                workers,
+                address,
+                rig,
+                lambda spec, row, mcap: _store(out_dir, spec, row, mcap, record),
+            )
         elif workers == 1:
             for spec in todo:
-                record(_run_one_safe(cfg, spec, out_dir))
+                record(run_one_safe(cfg, spec, out_dir))
         else:
             _run_pool(cfg, out_dir, todo, workers, record)
     counts = {o: 0 for o in OUTCOMES}
@@ -250,14 +270,31 @@ def _run_locked(
     return CampaignSummary(out_dir, len(specs), skipped, len(todo), time.perf_counter() - t0, counts)
 
 
-def _prebuild_cache(cfg: ExperimentConfig) -> None:
-    """Build the dense safety map(s) once in the parent so workers only read the cache."""
+def _prebuild_cache(cfg: ExperimentConfig) -> Any:
+    """Build the dense safety map(s) once in the parent so workers only read the cache; returns the rig."""
     from branchbench.rig import TrialRig
 
     rig = TrialRig(cfg)
     if rig.task_error is None:
         for start_task in rig.task.starts:
             rig.safety_map(start_task)
+    return rig
+
+
+def _store(
+    out_dir: Path,
+    spec: TrialSpec,
+    row: dict[str, Any],
+    mcap: bytes | None,
+    record: Callable[[dict[str, Any]], None],
+) -> None:
+    """Write a remote trial's MCAP into ``out_dir/mcap/`` atomically (as a local worker does), then record
+    its row: a row is never recorded before its log is in place."""
+    if mcap is not None:
+        with atomic_path(mcap_path(out_dir, spec), suffix=MCAP_TEMP_SUFFIX) as tmp:
+            with open(tmp, "wb") as f:
+                f.write(mcap)
+    record(row)
 
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:
@@ -294,11 +331,9 @@ def _run_pool(
         for spec in suspects:  # isolate: one trial per fresh process
             solo = _new_pool(1)
             try:
-                record(solo.submit(_run_one_safe, cfg, spec, out_dir).result())
+                record(solo.submit(run_one_safe, cfg, spec, out_dir).result())
             except BrokenProcessPool:
-                record(
-                    _error_row(cfg, spec, "the worker process died (killed or crashed) running this trial")
-                )
+                record(error_row(cfg, spec, "the worker process died (killed or crashed) running this trial"))
             finally:
                 _kill_pool(solo)
 
@@ -319,7 +354,7 @@ def _run_pool_until_broken(
             while queue and len(pending) < 2 * workers:
                 spec = queue.pop(0)
                 try:
-                    pending[pool.submit(_run_one_safe, cfg, spec, out_dir)] = spec
+                    pending[pool.submit(run_one_safe, cfg, spec, out_dir)] = spec
                 except BrokenProcessPool:  # the pool broke since the last wait(): spec never ran
                     queue.insert(0, spec)
                     _kill_pool(pool)
@@ -339,41 +374,3 @@ def _run_pool_until_broken(
         raise
     pool.shutdown(wait=True)
     return []
-
-
-def _run_dask(
-    cfg: ExperimentConfig,
-    out_dir: Path,
-    todo: list[TrialSpec],
-    workers: int,
-    address: str | None,
-    record: Callable[[dict[str, Any]], None],
-) -> None:
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise BranchbenchError(
-            "the Dask executor needs dask.distributed: pip install 'branchbench[dask]'"
-        ) from None
-    from branchbench.dask_connect import connect
-
-    cluster = None
-    if address:
-        client = connect(address)
-    else:
-        cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = Client(cluster)
-    try:
-        parent = None if address else os.getpid()  # LocalCluster workers are our children
-        futures = [
-            client.submit(_run_one_safe, cfg, spec, out_dir, parent, pure=False, key=spec.key)
-            for spec in todo
-        ]
-        for fut in as_completed(futures):
-            record(fut.result())
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()

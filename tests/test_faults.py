@@ -26,7 +26,7 @@ import pytest
 from bad_input_helpers import assert_one_line, invoke, lines_of, make_outside, smoke_config, tree_state
 
 from branchbench import atomic, dask_connect, log
-from branchbench.campaign import _error_row, run_campaign, trial_specs
+from branchbench.campaign import error_row, run_campaign, trial_specs
 from branchbench.config import ExperimentConfig, load_config
 from branchbench.errors import OutputPathError, RunLockedError, SchedulerError
 from branchbench.model import BranchModel
@@ -77,7 +77,7 @@ def synthetic_run(cfg_file: Path, tmp_path: Path) -> tuple[ExperimentConfig, Pat
     lock, _ = open_run_dir(cfg, out, fresh=False)
     lock.release()
     specs = trial_specs(cfg, variants=["baseline"], starts=[1], trials=2)
-    write_rows(out, [_error_row(cfg, s, "synthetic (for the validator)") for s in specs])
+    write_rows(out, [error_row(cfg, s, "synthetic (for the validator)") for s in specs])
     return cfg, out
 
 
@@ -252,7 +252,7 @@ def test_disk_full_writing_the_table_keeps_finished_rows(cfg_file: Path, tmp_pat
     pd.testing.assert_frame_equal(done.iloc[:1], kept.drop(columns=TIMING), check_dtype=False)
 
 
-def test_disk_full_writing_a_log_is_not_an_error_row(cfg_file: Path, tmp_path: Path, monkeypatch) -> None:
+def test_disk_full_writing_a_log_is_not_anerror_row(cfg_file: Path, tmp_path: Path, monkeypatch) -> None:
     """The second trial's MCAP meets ENOSPC: the campaign stops (exit 5); it does not record the trial as
     an `error` row, which a resume would then take as done."""
     out = tmp_path / "run"
