@@ -74,7 +74,22 @@ class _OneLineErrors(TyperGroup):
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
-app = typer.Typer(
+class _App(typer.Typer):
+    """Typer, with Ctrl-C while it builds the command line (before click's main runs, so outside
+    :class:`_OneLineErrors`) as the same one line and exit 130. Nothing has run yet that needs cleaning
+    up, so it exits at once, as :mod:`branchbench.startup` does during imports (``sys.exit`` there could
+    still end in CPython's kill-by-SIGINT for an interrupt it saw as unhandled)."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().__call__(*args, **kwargs)
+        except KeyboardInterrupt:
+            sys.stdout.flush()
+            os.write(2, (MESSAGE + "\n").encode())
+            os._exit(EXIT_INTERRUPTED)
+
+
+app = _App(
     name="branchbench",
     cls=_OneLineErrors,
     help="Force-aware branch manipulation experiments: geometric branch model and safety map, "

@@ -5,9 +5,10 @@ dense-map cache (one untimed run first builds or loads it), each as a subprocess
 range of the repeats next to the targets of issue 11 (--help <= 0.5 s, safety-map <= 3 s). Then (c) times
 the two safety-map figures in this process (matplotlib already imported), the part of (b) that drawing costs.
 
-Run from the repository root (the config's cache directory is relative to it):
+Paths in a config are relative to the working directory, so run it where the dense-map cache should be
+(the repository root reuses results/cache):
 
-    .venv/bin/python scripts/bench_cli.py [--repeats 5] [--config configs/paper.toml]
+    .venv/bin/python scripts/bench_cli.py [--repeats 5] [--config paper]
 
 The machine is shared: the script prints the 1-minute load average before and after, to read the numbers by.
 """
@@ -85,7 +86,7 @@ def time_figures(config: str, repeats: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--config", default="configs/paper.toml")
+    ap.add_argument("--config", default="paper", help="packaged config name or TOML path (default: paper)")
     args = ap.parse_args()
     cmd = branchbench_command()
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
