@@ -26,6 +26,7 @@ import atexit
 import os
 import shutil
 import tempfile
+import threading
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -73,6 +74,10 @@ def mismatch(identity: dict[str, str], version: str, digest: str, worker: str) -
 
 
 _DIRS: dict[str, Path] = {}
+_ONE_TRIAL = threading.Lock()
+"""A worker process runs one trial at a time: its trials share one rig (compiled MuJoCo models, solvers),
+which is not thread-safe. So a worker started with several threads queues them; use processes
+(``dask worker --nworkers N --nthreads 1``) for parallel trials."""
 
 
 def _worker_dir(kind: str) -> Path:
@@ -111,13 +116,20 @@ def remote_trial(
     Raises:
         WorkerMismatchError: this worker's branchbench is not the client's.
     """
+    problem = mismatch(worker_identity(cfg_data), version, digest, _worker_name())
+    if problem:
+        raise WorkerMismatchError(problem)
+    with _ONE_TRIAL:
+        return _run_here(cfg_data, digest, spec, maps, parent_pid)
+
+
+def _run_here(
+    cfg_data: dict[str, Any], digest: str, spec: TrialSpec, maps: dict[str, bytes], parent_pid: int | None
+) -> tuple[dict[str, Any], bytes | None]:
     from branchbench.campaign import run_one_safe
     from branchbench.config import config_from_dict, with_overrides
     from branchbench.run_dir import MCAP_DIR, mcap_path
 
-    problem = mismatch(worker_identity(cfg_data), version, digest, _worker_name())
-    if problem:
-        raise WorkerMismatchError(problem)
     cfg = config_from_dict(cfg_data, source="the client's config")
     # Where caches live does not change trials (trials_digest); the MCAP records the client's digest.
     cfg = with_overrides(cfg, {"model.cache_dir": str(worker_cache_dir(maps))})
@@ -242,6 +254,7 @@ def run_dask(
                     f"trial {spec.key} failed on the cluster: {type(err).__name__}: {text}"
                 ) from None
             store(spec, row, mcap)
+            fut.release()  # the MCAP's bytes (MBs) need not stay in memory till the end
     finally:
         for fut in futures:
             fut.cancel()
