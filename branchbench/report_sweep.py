@@ -217,7 +217,10 @@ def sweep_figure(table: pd.DataFrame, sweep: dict[str, Any], path: Path) -> Path
     colour = _colours(variants)
     fig = Figure(figsize=(max(5.6, 4.2 * len(combos)), 8.4), layout="constrained")
     grid = fig.subplots(3, len(combos), squeeze=False, sharex=True)
-    offsets = np.linspace(-0.02, 0.02, len(variants)) if len(variants) > 1 else [0.0]
+    # Variants side by side, 1.5 % of the axis apart, so that their error bars do not hide each other.
+    offsets = 0.015 * (np.arange(len(variants)) - (len(variants) - 1) / 2)
+    spots = np.array(list(position.values()), dtype=float)
+    span = np.log10(spots.max() / spots.min()) if log else float(np.ptp(spots)) or 1.0
     for col, combo in enumerate(combos):
         sel = np.ones(len(table), dtype=bool)
         for k, v in zip(others, combo, strict=True):
@@ -226,7 +229,7 @@ def sweep_figure(table: pd.DataFrame, sweep: dict[str, Any], path: Path) -> Path
             t = table[sel & (table["variant"] == variant).to_numpy()]
             t = t.assign(_x=[position.get(v, math.nan) for v in t[xkey]]).sort_values("_x")
             x = t["_x"].to_numpy(dtype=float)
-            x = x * 10**off if log else x + off * (np.ptp(x) if len(x) > 1 and xs else 1.0)
+            x = x * 10 ** (off * span) if log else x + off * span
             style = {"color": colour[variant], "marker": "o", "ms": 4, "lw": 1.2, "label": variant}
             col_of = {c: t[c].to_numpy(dtype=float) for c in _NUMERIC}
             rate, med = col_of["success_rate"], col_of["peak_force_median_n"]
