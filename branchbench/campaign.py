@@ -202,6 +202,8 @@ def run_campaign(
     """
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    if (out_dir / "sweep.json").exists():  # branchbench.sweep.SWEEP_JSON
+        raise ConfigError(f"{out_dir}: holds a sweep (sweep.json), not a campaign; give another --out")
     lock, rows = open_run_dir(cfg, out_dir, fresh, specs)
     try:
         return _run_locked(cfg, out_dir, specs, rows, workers, executor, address, progress, t0)

@@ -119,6 +119,7 @@ def test_config_init_copies_then_refuses(tmp_path: Path) -> None:
         (["safety-map", "--set", "safety_map.samples=0"], "--set safety_map.samples=0 (safety_map.samples)"),
         (["run-trials", "--config", "nope", "--trials", "1"], "nope: no packaged config"),
         (["run-trials", "--set", "campaign.trials_per_start=x"], "campaign.trials_per_start"),
+        (["report", "--config", "papr", "."], "papr: no packaged config"),
     ],
 )
 def test_bad_config_name_or_set_is_one_line_exit_2(argv: list[str], needle: str) -> None:
@@ -126,3 +127,23 @@ def test_bad_config_name_or_set_is_one_line_exit_2(argv: list[str], needle: str)
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert res.exit_code == 2 and len(lines) == 1, res.output
     assert lines[0].startswith("branchbench: error:") and needle in lines[0], lines[0]
+
+
+def test_config_init_into_a_file_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "f").write_text("x")
+    res = runner.invoke(app, ["config", "init", str(tmp_path / "f")])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1 and "is not a directory" in lines[0], res.output
+
+
+def test_flags_override_set_which_overrides_the_file(tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'extends = "smoke"\n[model]\ncache_dir = "{cache}"\n[safety_map]\nsamples = 3\n')
+    out = tmp_path / "sm"
+    argv = ["safety-map", "--config", str(cfg), "--set", "safety_map.samples=5", "--set", "safety_map.seed=4"]
+    res = runner.invoke(app, [*argv, "--samples", "7", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    meta = json.loads((out / "safety_map.json").read_text())
+    assert meta["config"]["safety_map"]["samples"] == 7 and meta["seed"] == 4
+    assert len(pd.read_csv(out / "safety_map.csv")) == 7

@@ -152,10 +152,13 @@ def test_a_sweep_holds_its_directory(mod_tmp: Path, cfg_file: Path) -> None:
         holder.release()
 
 
-def test_a_campaign_directory_is_not_a_sweep(swept: Path, cfg_file: Path) -> None:
+def test_a_campaign_directory_is_not_a_sweep_and_back(swept: Path, cfg_file: Path) -> None:
     point = next(p for p in swept.iterdir() if p.is_dir() and p.name != "report")
     res = invoke("sweep", "--config", cfg_file, *ARGS, "--workers", "1", "--out", point)
     assert_one_line(res, 2, "holds a campaign (run.json), not a sweep")
+    res = invoke("run-trials", "--config", cfg_file, "--trials", "1", "--out", swept)
+    assert_one_line(res, 2, "holds a sweep (sweep.json), not a campaign")
+    assert not (swept / "trials.csv").exists()
 
 
 @pytest.mark.parametrize(
