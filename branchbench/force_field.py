@@ -109,6 +109,11 @@ class ForceField:
         theta = sum(wk * T[i, j] for wk, (i, j) in zip(w, corners, strict=True))
         return np.asarray(f, dtype=float), np.asarray(theta, dtype=float)
 
+    @property
+    def dense_key(self) -> str:
+        """The key of the dense map this field reads (its cache file's name)."""
+        return self._dense.key
+
     def warm_starts(self, points_in_base: np.ndarray) -> np.ndarray:
         """The stored shape nearest each grasp point (n, 1, m): a warm start for exact solves there."""
         p = np.asarray(points_in_base, dtype=float).reshape(-1, 3)

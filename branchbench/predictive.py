@@ -201,7 +201,10 @@ class CoarseMap:
         goal = self.goal_levels_over_ei * ei_n_m2
         least = float(np.nanmin(goal)) if np.isfinite(goal).any() else float("nan")
         if not least <= limit_n:
-            return f"the model predicts no pose of the goal region within {limit_n:.1f} N: at least {least:.1f} N"
+            return (
+                f"the model predicts no pose of the goal region within {limit_n:.1f} N: at least "
+                f"{least:.1f} N"
+            )
         with np.errstate(invalid="ignore"):
             ok = self.informed & (self.level_over_ei * ei_n_m2 <= limit_n)
         labels, _ = label(ok.reshape(self.shape))
