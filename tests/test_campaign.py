@@ -40,18 +40,18 @@ def tmp_module(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_module: Path) -> Path:
-    """The smoke campaign (3 variants x 2 starts x 2 trials), one worker, run once for the module."""
+    """The smoke campaign (4 variants x 2 starts x 2 trials), one worker, run once for the module."""
     cfg = smoke_cfg(tmp_module)
     out = tmp_module / "one"
     summary = run_campaign(cfg, out, trial_specs(cfg), workers=1)
-    assert summary.total == summary.ran == 12
+    assert summary.total == summary.ran == 16
     return out
 
 
 def test_smoke_campaign_rows_and_files(smoke_run: Path) -> None:
     df = table(smoke_run)
-    assert len(df) == 12
-    assert list(df.groupby("variant").size().sort_index()) == [4, 4, 4]
+    assert len(df) == 16
+    assert list(df.groupby("variant").size().sort_index()) == [4, 4, 4, 4]
     assert set(df["outcome"]) <= {
         "success",
         "slip",
@@ -65,7 +65,7 @@ def test_smoke_campaign_rows_and_files(smoke_run: Path) -> None:
     assert (df["euclidean_distance_m"] > 0.5).all()  # both smoke starts are > 0.5 m from the goal (Table I)
     assert df.loc[df.success.astype(str) == "True", "goal_offset_m"].le(0.05).all()
     mcaps = sorted(p.name for p in (smoke_run / "mcap").glob("*.mcap"))
-    assert len(mcaps) == 12 and "force-aware-s2-t2.mcap" in mcaps
+    assert len(mcaps) == 16 and "predictive-s2-t2.mcap" in mcaps
     assert not list((smoke_run / "mcap").glob("*.part"))
     assert (smoke_run / "run.json").is_file()
 
@@ -87,7 +87,7 @@ def test_two_workers_give_the_same_table(smoke_run: Path, tmp_module: Path) -> N
 def test_rerun_skips_finished_trials(smoke_run: Path, tmp_module: Path) -> None:
     cfg = smoke_cfg(tmp_module)
     summary = run_campaign(cfg, smoke_run, trial_specs(cfg), workers=1)
-    assert summary.ran == 0 and summary.skipped == 12
+    assert summary.ran == 0 and summary.skipped == 16
 
 
 def test_other_config_is_refused(smoke_run: Path, tmp_module: Path) -> None:
@@ -112,7 +112,7 @@ def test_resume_after_sigkill_matches_uninterrupted(smoke_run: Path, tmp_module:
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     n_before = len(pd.read_csv(out / TRIALS_CSV))
-    assert 3 <= n_before < 12
+    assert 3 <= n_before < 16
     done = subprocess.run([*cmd, "--workers", "2"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert f"{n_before} already done" in done.stdout
@@ -205,18 +205,18 @@ def test_ctrl_c_stops_within_seconds_and_keeps_finished_trials(tmp_module: Path)
     assert time.time() - t0 < 10.0  # "stops within a few seconds"
     assert proc.returncode == 130 and "interrupted" in output
     kept = pd.read_csv(out / TRIALS_CSV)
-    assert 2 <= len(kept) < 12
+    assert 2 <= len(kept) < 16
     done = subprocess.run([*cmd, "--workers", "1"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert not list((out / "mcap").glob("*.part"))  # trials cut short are removed and rerun
-    assert len(pd.read_csv(out / TRIALS_CSV)) == 12
+    assert len(pd.read_csv(out / TRIALS_CSV)) == 16
 
 
 def test_resume_accepts_the_same_run_under_another_spelling(smoke_run: Path, tmp_module: Path) -> None:
     """Output and cache locations and the sampled-map settings do not change trials: resume is allowed."""
     cfg = smoke_cfg(tmp_module, **{"campaign.out_dir": str(smoke_run.resolve()), "safety_map.samples": 7})
     summary = run_campaign(cfg, smoke_run, trial_specs(cfg), workers=1)
-    assert summary.ran == 0 and summary.skipped == 12
+    assert summary.ran == 0 and summary.skipped == 16
 
 
 def _spawned_children() -> list[int]:

@@ -31,7 +31,7 @@ from branchbench.trial import TrialSpec, trial_seed  # noqa: E402
 TIMING = ["compute_time_s", "planning_time_s", "trial_time_s"]
 DASK = shutil.which("dask", path=str(Path(sys.executable).parent)) or "dask"
 #: The campaign on the cluster: every variant, 2 starts, 1 trial (6 trials).
-SPEC_ARGS = ["--variants", "baseline,informed,force-aware", "--starts", "1,2", "--trials", "1"]
+SPEC_ARGS = ["--variants", "baseline,informed,force-aware,predictive", "--starts", "1,2", "--trials", "1"]
 
 
 class Cluster:
@@ -146,7 +146,7 @@ def test_campaign_through_separate_processes_equals_a_local_run(
         check_dtype=False,
     )
     names = sorted(p.name for p in (remote / "mcap").iterdir())
-    assert names == sorted(p.name for p in (local / "mcap").iterdir()) and len(names) == 6
+    assert names == sorted(p.name for p in (local / "mcap").iterdir()) and len(names) == 8
     from branchbench import log
 
     run_digest = json.loads((remote / "run.json").read_text())["config_digest"]

@@ -219,7 +219,7 @@ def test_set_with_several_values_splits_outside_brackets_and_quotes() -> None:
         ("branch.radius_m=-1", "--set branch.radius_m=-1 (branch.radius_m): Input should be greater than 0"),
         ("branch.radius_m=nan", "Input should be a finite number"),
         ("branch.radius_m=true", "true/false given where a number is expected"),
-        ("planner.variant=magic", "Input should be 'baseline', 'informed' or 'force-aware'"),
+        ("planner.variant=magic", "unknown planner variant 'magic' (valid: baseline, informed, force-aware"),
         ("campaign.goal_m=[1,2]", "campaign.goal_m"),
     ],
 )

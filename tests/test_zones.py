@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from branchbench import safety_map
+from branchbench import zones as zones_module
 from branchbench.zones import ZONE_NAMES, Zone, zone_name
 
 
@@ -19,7 +20,10 @@ def test_codes_and_names() -> None:
     assert (np.array([0, 2, 1], dtype=np.int8) == Zone.RISKY).tolist() == [False, True, False]
 
 
-def test_same_codes_as_the_safety_map() -> None:
-    """safety_map keeps its own Zone until it imports this one: the codes and names must agree."""
-    assert {z.name: int(z) for z in safety_map.Zone} == {z.name: int(z) for z in Zone}
-    assert tuple(safety_map.ZONE_NAMES) == ZONE_NAMES
+def test_one_zone_enum() -> None:
+    """The safety map and the model use this module's Zone and names: one definition."""
+    from branchbench import model
+
+    assert safety_map.Zone is Zone
+    assert safety_map.zone_code("caution") == int(Zone.CAUTION) == ZONE_NAMES.index("caution")
+    assert model.ZoneName is zones_module.ZoneName
