@@ -375,6 +375,13 @@ class PredictiveConfig(_Section):
     margin_n: float = Field(
         5.0, ge=0, description="Nodes and edges keep the predicted force level this far under the bound [N]."
     )
+    goal_slack_n: float = Field(
+        1.0,
+        ge=0,
+        description="When the least-loaded goal point is predicted inside the margin (but within the bound), "
+        "the plan's limit is that point's level plus this, capped at the bound: the margin gives way at "
+        "the goal, the bound never does [N].",
+    )
     prior_uncertainty: float = Field(
         0.5,
         gt=0,

@@ -57,7 +57,9 @@ EXCESS_N_PER_M = 1000.0
 _GOAL_GRID_M = 0.015
 #: Cell size of the coarse reachability map [m].
 _COARSE_M = 0.04
-#: Executed samples are observed at this stride (10 Hz of the 100 Hz sensor) for the EI estimate.
+#: Executed samples are observed in windows of this many (0.1 s of the 100 Hz sensor) for the EI estimate:
+#: the window's mean force against the prediction at its middle sample (one solve per window; the mean takes
+#: the sensor noise down by about the square root of the window).
 _OBSERVE_STRIDE = 10
 
 
@@ -284,8 +286,7 @@ class PredictedForceSet(FeasibleSet):
         if not least <= self.limit_n:
             return (
                 f"the model predicts no pose of the goal region within the bound: at least {least:.1f} N "
-                f"(limit {self.limit_n:.1f} N = bound {self.bound_n:g} N minus the margin; "
-                f"EI {self.ei_n_m2:.2f} N m^2)"
+                f"(limit {self.limit_n:.1f} N, bound {self.bound_n:g} N; EI {self.ei_n_m2:.2f} N m^2)"
             )
         return None
 
@@ -306,6 +307,7 @@ class PredictivePlan:
 
     plan: Plan
     ei_n_m2: float  # the EI it planned with [N m^2]
+    limit_n: float  # the limit its nodes and edges keep [N] (bound minus margin, or less margin at the goal)
     provisional: bool  # planned with the estimate's mean: replan after learn_replan_m
     predicted_peak_n: float  # the largest predicted level along its waypoints [N]
 
@@ -327,7 +329,7 @@ class Predictor:
         self.estimate = StiffnessEstimate.from_prior(
             cfg.branch.bending_stiffness_n_m2, p.prior_uncertainty, p.force_sigma_n, p.force_sigma_rel
         )
-        self.limit_n = cfg.sensing.threshold_n - p.margin_n
+        self.limit_n = cfg.sensing.threshold_n - p.margin_n  # the limit with the full margin [N]
         self.learned = False  # a provisional plan has been made (its learning stretch replans once)
         self._coarse_map: CoarseMap | None = None
 
@@ -338,18 +340,22 @@ class Predictor:
 
     # ------------------------------------------------------------------ learning
     def observe(self, res: FollowResult) -> None:
-        """Update the EI estimate with the samples of one follow (every 10th, weighted by travel)."""
-        if not len(res.force_t_s) or res.slipped:  # after a slip the gripper holds no branch: no observation
+        """Update the EI estimate with the samples of one follow: per window of 10 samples, the mean force
+        against the prediction at the window's middle pose, weighted by travel."""
+        n = len(res.force_t_s) // _OBSERVE_STRIDE * _OBSERVE_STRIDE
+        if not n or res.slipped:  # after a slip the gripper holds no branch: no observation
             return
-        k = np.arange(0, len(res.force_t_s), _OBSERVE_STRIDE)
+        k = np.arange(_OBSERVE_STRIDE // 2, n, _OBSERVE_STRIDE)
         p, q = res.executed_path_in_base[k], res.tool_quat_xyzw[k]
         g = np.asarray(self.wrist.predict(p, q).force_in_sensor_over_EI)
+        f = res.force_n[:n].reshape(-1, _OBSERVE_STRIDE, 3).mean(axis=1)
         w = observation_weights(p, self.cfg.predictive.observation_spacing_m)
-        self.estimate = self.estimate.update(g, res.force_n[k], w)
+        self.estimate = self.estimate.update(g, f, w)
 
     # ------------------------------------------------------------------ planning
-    def force_set(self, planner: Planner, ei_n_m2: float) -> PredictedForceSet:
-        """The predicted-force set at ``ei_n_m2`` for ``planner``'s box."""
+    def force_set(self, planner: Planner, ei_n_m2: float, limit_n: float | None = None) -> PredictedForceSet:
+        """The predicted-force set at ``ei_n_m2`` for ``planner``'s box, under ``limit_n`` (default: the
+        bound minus the margin)."""
         return PredictedForceSet(
             self.field,
             planner.lo,
@@ -357,9 +363,31 @@ class Predictor:
             planner.cfg.exit_grid_m,
             planner.variant,
             ei_n_m2=ei_n_m2,
-            limit_n=self.limit_n,
+            limit_n=self.limit_n if limit_n is None else limit_n,
             bound_n=self.cfg.sensing.threshold_n,
         )
+
+    def limit_at(self, planner: Planner, ei_n_m2: float) -> float:
+        """The plan's limit on the predicted level at ``ei_n_m2`` [N]: the bound minus the margin, or, when
+        the goal region's least-loaded point lies inside the margin, that point's level plus
+        ``predictive.goal_slack_n``, never above the bound."""
+        bound = self.cfg.sensing.threshold_n
+        least = self.least_goal_level_n(planner, ei_n_m2)
+        if not least > self.limit_n:  # within the margin, or NaN (the coarse map then says why)
+            return self.limit_n
+        return min(bound, least + self.cfg.predictive.goal_slack_n)
+
+    def least_goal_level_n(self, planner: Planner, ei_n_m2: float) -> float:
+        """The predicted level at the least-loaded point of the goal region [N] (NaN: no solution there)."""
+        probe = self._goal_probe(planner)
+        levels = self.field.level_over_EI(probe) * ei_n_m2
+        return float(np.nanmin(levels)) if np.isfinite(levels).any() else float("nan")
+
+    def _goal_probe(self, planner: Planner) -> np.ndarray:
+        """The goal region's probe points (within the search's margin of its edge) inside the planner's
+        own feasible set (may be empty)."""
+        probe = goal_probe(planner.goal_in_base, planner.cfg.goal_radius_m - planner.cfg.goal_margin_m)
+        return probe[planner.feasible_set.contains_points(probe)]
 
     def plan(
         self,
@@ -380,24 +408,28 @@ class Predictor:
         p = self.cfg.predictive
         ucb, mean = self.estimate.upper_n_m2(p.ucb_sigmas), self.estimate.mean_n_m2
         coarse = self._coarse(planner)
-        if coarse.no_way(p_start, ucb, self.limit_n) is None:
+        limit = self.limit_at(planner, ucb)
+        if coarse.no_way(p_start, ucb, limit) is None:
             try:
-                args = (planner, ucb, p_start, q_start, rng, quat_goal_xyzw, failed_paths, False)
+                args = (planner, ucb, limit, p_start, q_start, rng, quat_goal_xyzw, failed_paths, False)
                 return self._plan_at(*args, max_iterations=p.ucb_max_iterations)
             except NoPlanError:
                 pass  # a narrow way at the upper bound: plan with the mean instead
-        why = coarse.no_way(p_start, mean, self.limit_n)
+        limit = self.limit_at(planner, mean)
+        why = coarse.no_way(p_start, mean, limit)
         if why is not None:
             raise NoPlanError(f"no plan (predictive): {why} (EI {mean:.2f} N m^2, its estimate)")
         # Planned with less than the upper bound: provisional, once, until the wrist has taught EI.
         provisional = not self.learned
         self.learned = True
-        return self._plan_at(planner, mean, p_start, q_start, rng, quat_goal_xyzw, failed_paths, provisional)
+        args = (planner, mean, limit, p_start, q_start, rng, quat_goal_xyzw, failed_paths, provisional)
+        return self._plan_at(*args)
 
     def _plan_at(
         self,
         planner: Planner,
         ei: float,
+        limit_n: float,
         p_start: np.ndarray,
         q_start: np.ndarray,
         rng: np.random.Generator,
@@ -406,7 +438,7 @@ class Predictor:
         provisional: bool,
         max_iterations: int | None = None,
     ) -> PredictivePlan:
-        force_set = self.force_set(planner, ei)
+        force_set = self.force_set(planner, ei, limit_n)
         feasible = Intersection(planner.feasible_set, force_set)
         target = self.least_loaded_goal_point(planner, force_set)
         kwargs = {
@@ -421,13 +453,11 @@ class Predictor:
         else:
             plan = planner.plan(p_start, q_start, rng, **kwargs)  # type: ignore[arg-type]
         peak = float(np.nanmax(force_set.levels_n(np.asarray(plan.p_grasp_in_base))))
-        return PredictivePlan(plan, ei, provisional, peak)
+        return PredictivePlan(plan, ei, limit_n, provisional, peak)
 
     def least_loaded_goal_point(self, planner: Planner, force_set: PredictedForceSet) -> np.ndarray:
         """The point of the goal region (within the search's margin of its edge) predicted least loaded."""
-        r = planner.cfg.goal_radius_m - planner.cfg.goal_margin_m
-        probe = goal_probe(planner.goal_in_base, r)
-        probe = probe[planner.feasible_set.contains_points(probe)]
+        probe = self._goal_probe(planner)
         if not len(probe):
             return planner.goal_in_base
         levels = force_set.levels_n(probe)

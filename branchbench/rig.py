@@ -175,7 +175,7 @@ class TrialRig:
             )
         return self._fields[key]
 
-    def _wrist(self, start_task: StartTask) -> WristForceModel:
+    def wrist_model(self, start_task: StartTask) -> WristForceModel:
         from branchbench.force_model import WristForceModel
 
         return WristForceModel(
@@ -194,7 +194,7 @@ class TrialRig:
         if key not in self._task_fields:
             self._task_fields[key] = TaskField(
                 self.force_field(start_task),
-                self._wrist(start_task),
+                self.wrist_model(start_task),
                 np.array(self.cfg.campaign.goal_m),
                 self.cfg.planner.goal_radius_m,
                 start_task.quat_goal_xyzw,
@@ -205,7 +205,7 @@ class TrialRig:
         """A fresh predictive-planner state for one trial from a start (the rig's nominal EI as prior)."""
         from branchbench.predictive import Predictor
 
-        return Predictor(self.cfg, self.task_field(start_task), self._wrist(start_task))
+        return Predictor(self.cfg, self.task_field(start_task), self.wrist_model(start_task))
 
     def run(self, spec: TrialSpec, log: TrialLog | None = None) -> TrialResult:
         """Run one trial of the campaign (its branch jitter drawn from the spec's seed)."""

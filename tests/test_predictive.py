@@ -1,0 +1,156 @@
+"""The predictive planner: its force prediction against the simulation, the online EI estimate, plans that
+keep the predicted bound, and the immediate no-plan."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from branchbench.config import ExperimentConfig, load_config, with_overrides
+from branchbench.errors import NoPlanError
+from branchbench.planner import edge_check_points
+from branchbench.predictive import Predictor
+from branchbench.rig import TrialRig
+from branchbench.stiffness import StiffnessEstimate, observation_weights
+from branchbench.trial import TrialSpec, run_trial_detailed, trial_seed
+
+
+@pytest.fixture(scope="module")
+def cfg(tmp_path_factory: pytest.TempPathFactory) -> ExperimentConfig:
+    cache = tmp_path_factory.mktemp("cache")
+    return with_overrides(load_config("configs/paper.toml"), {"model.cache_dir": str(cache)})
+
+
+@pytest.fixture(scope="module")
+def rig(cfg: ExperimentConfig) -> TrialRig:
+    return TrialRig(cfg)
+
+
+def test_estimate_is_the_weighted_least_squares_posterior() -> None:
+    """Closed form: with the prior's weight negligible, the posterior mean is sum w g.f / sum w |g|^2."""
+    rng = np.random.default_rng(0)
+    g = rng.normal(size=(50, 3))
+    f = 7.0 * g + rng.normal(scale=0.01, size=(50, 3))
+    est = StiffnessEstimate.from_prior(1.0, 1e6, 0.01, 0.0).update(g, f)  # a flat prior
+    assert est.mean_n_m2 == pytest.approx(float((g * f).sum() / (g * g).sum()), rel=1e-9)
+    assert est.std_n_m2 == pytest.approx(0.01 / np.sqrt((g * g).sum()), rel=1e-6)
+    # No data: the prior itself; more data only shrinks the interval.
+    prior = StiffnessEstimate.from_prior(5.0, 0.5, 0.3, 0.05)
+    assert prior.mean_n_m2 == 5.0 and prior.std_n_m2 == pytest.approx(2.5)
+    more = prior.update(g, 5.0 * g)
+    assert more.std_n_m2 < prior.std_n_m2 and more.upper_n_m2(2.0) < prior.upper_n_m2(2.0)
+    # Weight grows with travel, not with the sample rate.
+    path = np.linspace([0, 0, 0], [0.05, 0, 0], 11)
+    assert observation_weights(path, 0.005).sum() == pytest.approx(10.0)
+
+
+def test_predicted_force_matches_the_simulation(rig: TrialRig) -> None:
+    """The predictive planner's prediction (its orientation policy, the rest-aware model, the true EI)
+    against the simulated sensor along the paths it executes: within 10 % or 3 N (issue 9)."""
+    cfg = rig.cfg
+    EI = cfg.branch.bending_stiffness_n_m2
+    errs, tols = [], []
+    for start in (1, 3, 5):
+        st = rig.task.start(start)
+        spec = TrialSpec("predictive", start, 1, trial_seed(7001, start, 1))  # not a campaign seed
+        res, follows = run_trial_detailed(
+            cfg,
+            spec,
+            rig.simulation(st),
+            rig.planner("predictive", st),
+            rig.task,
+            predictor=rig.predictor(st),
+        )
+        assert res.outcome == "success", res.reason
+        field = rig.task_field(st)
+        wrist = rig.wrist_model(st)
+        for f in follows:
+            k = np.arange(0, len(f.force_t_s), 20)
+            p, q = f.executed_path_in_base[k], f.tool_quat_xyzw[k]
+            predicted = np.asarray(wrist.predict(p, q).force_in_sensor_over_EI) * EI
+            policy = field.level_over_EI(p) * EI
+            measured = f.force_n[k]
+            errs.append(np.abs(predicted - measured))
+            tols.append(np.maximum(3.0, 0.1 * np.abs(measured)))
+            # The planner's own level (its policy's orientation) and the exact one agree (the servo tracks
+            # the planned orientation; the blend grid is 1.5 cm).
+            assert np.nanmax(np.abs(policy - np.abs(predicted).max(axis=1))) < 3.0
+    err, tol = np.concatenate(errs), np.concatenate(tols)
+    # Per axis and sample; 95 %: the few samples just after a stop or a servo jerk carry dynamics.
+    assert (err <= tol).mean() >= 0.95, float(err.max())
+
+
+def _estimate_along(nominal: TrialRig, branch: TrialRig, start: int, length_m: float) -> tuple[float, float]:
+    """The planner's estimate (mean, std) [N m^2] after moving ``length_m`` straight towards the goal."""
+    st = nominal.task.start(start)
+    sim = branch.simulation(branch.task.start(start))
+    sim.reset_to_start(st.rest.p_start_in_base, st.rest.quat_start_xyzw, rng=np.random.default_rng(3))
+    pred = nominal.predictor(st)
+    d = np.array(nominal.cfg.campaign.goal_m) - st.rest.p_start_in_base
+    path = st.rest.p_start_in_base + np.linspace(0.0, length_m, round(length_m / 0.01) + 1)[
+        :, None
+    ] * d / np.linalg.norm(d)
+    quats = pred.orientations(path, st.rest.quat_start_xyzw, st.quat_goal_xyzw)
+    pred.observe(sim.follow(path, quats, time_limit_s=30.0))
+    return pred.estimate.mean_n_m2, pred.estimate.std_n_m2
+
+
+def test_estimator_learns_a_branch_30_percent_stiffer(cfg: ExperimentConfig) -> None:
+    """Nominal EI in the planner, the branch 30 % stiffer: after the first 5 cm of motion the estimate is
+    within 5 % of the simulated branch's EI (issue 9) at every start.
+
+    The simulated branch's EI is measured, not assumed: it is the estimate after 20 cm (7-11 N of load,
+    posterior std 2 %). It comes out 6-9 % above E I: the 60-edge rod is stiffer than the continuum model
+    (the discretisation; test_fidelity holds model against simulation to 10 %), which is what a real
+    branch's departure from its nominal E looks like to the estimator. Against E I itself it is held to
+    10 %, the fidelity tolerance.
+    """
+    true = with_overrides(cfg, {"branch.youngs_modulus_pa": 1.3 * cfg.branch.youngs_modulus_pa})
+    nominal, branch = TrialRig(cfg), TrialRig(true)
+    EI_true = true.branch.bending_stiffness_n_m2
+    for start in range(1, 6):
+        early, early_std = _estimate_along(nominal, branch, start, 0.05)
+        sim_EI, sim_std = _estimate_along(nominal, branch, start, 0.20)
+        assert sim_std < 0.03 * sim_EI and abs(sim_EI / EI_true - 1.0) < 0.10, (start, sim_EI / EI_true)
+        assert abs(early / sim_EI - 1.0) <= 0.05, (start, early / sim_EI)
+        # The stated confidence covers the error (2 sigma).
+        assert abs(early - sim_EI) <= 2.0 * early_std, (start, early, early_std)
+
+
+def test_every_node_and_edge_keeps_the_predicted_bound(rig: TrialRig) -> None:
+    for start in (2, 5):
+        st = rig.task.start(start)
+        planner, pred = rig.planner("predictive", st), rig.predictor(st)
+        for seed in (11, 12):
+            pp = pred.plan(planner, st.rest.p_start_in_base, st.rest.quat_start_xyzw,
+                           np.random.default_rng(seed), quat_goal_xyzw=st.quat_goal_xyzw)  # fmt: skip
+            force_set = pred.force_set(planner, pp.ei_n_m2, pp.limit_n)
+            plan = pp.plan
+            nodes = plan.path_nodes_in_base
+            edges = [edge_check_points(a, b, planner.cfg) for a, b in zip(nodes[:-1], nodes[1:], strict=True)]
+            checked = np.vstack([plan.tree_in_base, plan.p_grasp_in_base, *edges])
+            levels = force_set.levels_n(checked)
+            # Every tree node and every check point: predicted level <= bound - margin (1e-9 N: rounding
+            # between the planner's scalar test and this vectorised one).
+            assert np.all(levels <= pp.limit_n + 1e-9), float(np.nanmax(levels))
+            assert pp.predicted_peak_n <= pp.limit_n + 1e-9
+            assert pred.limit_n <= pp.limit_n <= rig.cfg.sensing.threshold_n
+            # It ends at the predicted least-loaded point of the goal region.
+            target = pred.least_loaded_goal_point(planner, force_set)
+            assert np.linalg.norm(plan.p_grasp_in_base[-1] - target) < 1e-9
+
+
+def test_infeasible_goal_is_refused_at_once(rig: TrialRig) -> None:
+    """A branch assumed 3x stiffer: the model predicts the goal region over the bound; no search."""
+    st = rig.task.start(3)
+    planner = rig.planner("predictive", st)
+    stiff = with_overrides(rig.cfg, {"branch.youngs_modulus_pa": 3.0 * rig.cfg.branch.youngs_modulus_pa})
+    pred = Predictor(stiff, rig.task_field(st), rig.wrist_model(st))
+    pred._coarse(planner)  # built once per trial, before its first plan; not what is timed here
+    t0 = time.perf_counter()
+    with pytest.raises(NoPlanError, match=r"predicts no pose of the goal region within 40.0 N: at least \d+"):
+        pred.plan(planner, st.rest.p_start_in_base, st.rest.quat_start_xyzw, np.random.default_rng(0),
+                  quat_goal_xyzw=st.quat_goal_xyzw)  # fmt: skip
+    assert time.perf_counter() - t0 < 1.0  # a threshold on a precomputed map, not a search (issue 9)
