@@ -112,8 +112,9 @@ ConfigOpt = Annotated[
     typer.Option(
         "--config",
         "-c",
-        help="Experiment: a packaged config's name (paper, smoke, stiff, preloaded; `branchbench config "
-        "show`) or a path to a TOML file. Relative paths inside it are relative to the working directory.",
+        help="Experiment: a packaged config's name (paper, smoke, stiff, preloaded, unknown-stiffness; "
+        "`branchbench config show`) or a path to a TOML file. Relative paths inside it are relative to the "
+        "working directory.",
         show_default=True,
     ),
 ]

@@ -675,6 +675,7 @@ def _write_report(
         **ctx.info,
     }
     summary = out / "summary.md"
-    write_text(summary, report_tables.summary_markdown(checks, trials, info, notes))
+    comparison = report_tables.comparison_markdown(trials, ctx.threshold_n, ctx.threshold_mode)
+    write_text(summary, report_tables.summary_markdown(checks, trials, info, notes, comparison))
     paths.append(summary)
     return paths

@@ -518,7 +518,11 @@ _CHECKERS = {
 
 
 def summary_markdown(
-    checks: Sequence[ClaimCheck], trials: pd.DataFrame, run_info: dict[str, Any], notes: Sequence[str] = ()
+    checks: Sequence[ClaimCheck],
+    trials: pd.DataFrame,
+    run_info: dict[str, Any],
+    notes: Sequence[str] = (),
+    sections: Sequence[str] = (),
 ) -> str:
     """summary.md: the run in brief, then each claim with its verdict and measured figures."""
     counts = {v: (int(g["success"].astype(bool).sum()), len(g)) for v, g in trials.groupby("variant")}
@@ -543,10 +547,104 @@ def summary_markdown(
         if c.rule:
             lines += ["", f"*Rule:* {c.rule}."]
         lines.append("")
+    lines += list(sections)
     lines += flower_markdown(trials)
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(lines)
+
+
+#: Targets of the force-predicting planner (issue 9), tested beside the paper's force-aware figures.
+PREDICTIVE_TARGETS = {"success": 0.90, "mean_replans": 3.0, "within_tolerance": 0.90}
+
+
+def comparison_markdown(trials: pd.DataFrame, threshold_n: float, threshold_mode: str) -> list[str]:
+    """Every variant of the run against the paper's force-aware figures (Table I and V-C), and what a
+    force-predicting variant adds (beyond the paper): success with its interval, replans, peaks."""
+    peak = _peak_column(trials, threshold_mode)
+    tol = 1.1 * threshold_n
+    lines = [
+        "## Every planner beside the paper's force-aware planner (beyond the paper)",
+        "",
+        f"Same seeds for every variant (a paired comparison). Peak: max-axis |F_i| ({threshold_mode}); "
+        f"'within {tol:.0f} N' is the bound plus 10 %.",
+        "",
+        "| planner | successes | Wilson 95 % | mean replans | short replans | within "
+        f"{threshold_n:.0f} N | within {tol:.0f} N | peak median / max [N] | slips |",
+        "|---|---|---|---|---|---|---|---|---|",
+        f"| force-aware, the paper's robot | {PAPER_SUCCESSES}/{PAPER_TRIALS} "
+        f"({100 * PAPER_SUCCESSES / PAPER_TRIALS:.0f} %) | "
+        f"{_percent_interval(PAPER_SUCCESSES, PAPER_TRIALS)} | {paper_data.PAPER_MEAN_REPLANS:.0f} | – | – | "
+        "– | – | – |",
+    ]
+    stats = {}
+    for v in ordered_variants(list(trials["variant"].unique())):
+        sel = trials["variant"] == v
+        stats[v] = st = _variant_stats(trials[sel], peak[sel], threshold_n, tol)
+        lines.append(
+            f"| {v} | {st['k']}/{st['n']} ({100 * st['k'] / st['n']:.0f} %) | "
+            f"{_percent_interval(st['k'], st['n'])} | {st['replans']:.1f} | {_one(st['short'])} | "
+            f"{st['within']}/{st['n']} | {st['within_tol']}/{st['n']} | {st['median']:.1f} / "
+            f"{st['max']:.1f} | {st['slips']} |"
+        )
+    lines.append("")
+    return lines + _predictive_lines(stats, tol)
+
+
+def _percent_interval(k: int, n: int) -> str:
+    lo, hi = wilson_interval(k, n)
+    return f"[{100 * lo:.0f}, {100 * hi:.0f}] %"
+
+
+def _one(x: float) -> str:
+    return f"{x:.1f}" if math.isfinite(x) else "–"
+
+
+def _variant_stats(tv: pd.DataFrame, pk: pd.Series, thr: float, tol: float) -> dict[str, Any]:
+    n, k = len(tv), int(tv["success"].astype(bool).sum())
+    short = pd.to_numeric(tv.get("short_replans", pd.Series(dtype=float)), errors="coerce")
+    return {
+        "n": n,
+        "k": k,
+        "replans": float(pd.to_numeric(tv["replans"], errors="coerce").mean()),
+        "short": float(short.mean()) if short.notna().any() else math.nan,
+        "within": int((pk <= thr).sum()),
+        "within_tol": int((pk <= tol).sum()),
+        "median": float(pk.median()),
+        "max": float(pk.max()),
+        "slips": int(tv["slip"].astype(bool).sum()),
+    }
+
+
+def _predictive_lines(stats: dict[str, dict[str, Any]], tol: float) -> list[str]:
+    """For each force-predicting variant: its targets met or not, and the gain over force-aware."""
+    from branchbench import variants
+
+    lines: list[str] = []
+    reg = variants.registry()
+    for v, st in stats.items():
+        if v not in reg or not reg[v].predicts_force:
+            continue
+        t = PREDICTIVE_TARGETS
+        checks = [
+            (f"success >= {100 * t['success']:.0f} %", st["k"] >= t["success"] * st["n"]),
+            (f"mean replans <= {t['mean_replans']:.0f} (paper: 20)", st["replans"] <= t["mean_replans"]),
+            (f">= {100 * t['within_tolerance']:.0f} % of trials within {tol:.0f} N",
+             st["within_tol"] >= t["within_tolerance"] * st["n"]),
+        ]  # fmt: skip
+        lines += [f"### What `{v}` adds", ""]
+        lines += [f"- {'met' if ok else '**not met**'}: {what}" for what, ok in checks]
+        fa = stats.get(variants.paper_table_variant())
+        if fa is not None:
+            lines.append(
+                f"- against {variants.paper_table_variant()} on the same seeds: {st['k']} vs {fa['k']} "
+                f"successes of {st['n']}, {st['replans']:.1f} vs {fa['replans']:.1f} replans per trial, "
+                f"peak median {st['median']:.1f} vs {fa['median']:.1f} N, {st['within_tol']} vs "
+                f"{fa['within_tol']} trials within {tol:.0f} N; the paper's robot: {PAPER_SUCCESSES}/"
+                f"{PAPER_TRIALS} successes, about {paper_data.PAPER_MEAN_REPLANS:.0f} replans per trial."
+            )
+        lines.append("")
+    return lines
 
 
 def flower_markdown(trials: pd.DataFrame) -> list[str]:

@@ -182,6 +182,11 @@ def get(name: str) -> Variant:
     return reg[name]
 
 
+def paper_table_variant() -> str:
+    """The built-in variant whose figures the paper's Table I reports (force-aware)."""
+    return next(v.name for v in BUILTIN if v.paper_table)
+
+
 def ordered(present: Iterable[str]) -> list[str]:
     """Variant names in registry order (built-ins first), unknown names (a robot's bags) last, sorted."""
     reg = registry()

@@ -140,14 +140,15 @@ def test_a_name_is_the_packaged_config_and_a_path_is_a_file(tmp_path: Path, monk
 
 def test_unknown_name_lists_the_packaged_configs() -> None:
     with pytest.raises(
-        ConfigError, match=r"nope: no packaged config .*packaged: paper, preloaded, smoke, stiff"
+        ConfigError,
+        match=r"nope: no packaged config .*packaged: paper, preloaded, smoke, stiff, unknown-stiffness",
     ):
         load_config("nope")
 
 
 def test_packaged_configs_extend_their_siblings() -> None:
     """smoke.toml says `extends = "paper.toml"`: in the package that is the packaged paper.toml."""
-    for name in ("smoke", "stiff", "preloaded"):
+    for name in ("smoke", "stiff", "preloaded", "unknown-stiffness"):
         assert load_config(name).digest() == load_config(f"configs/{name}.toml").digest()
 
 

@@ -1,12 +1,14 @@
-"""The Wilson interval of branchbench.report_tables against its closed form, written out independently."""
+"""branchbench.report_tables: the Wilson interval against its closed form, written out independently; the
+planner comparison of summary.md."""
 
 from __future__ import annotations
 
 import math
 
+import pandas as pd
 import pytest
 
-from branchbench.report_tables import WILSON_Z, wilson_interval
+from branchbench.report_tables import WILSON_Z, comparison_markdown, wilson_interval
 
 
 def _wilson_closed_form(k: int, n: int, z: float) -> tuple[float, float]:
@@ -30,3 +32,35 @@ def test_wilson_paper_total_and_empty() -> None:
     # The paper's 39/50 successes: 95 % Wilson interval [0.648, 0.872] (rounded to 1e-3).
     assert wilson_interval(39, 50) == pytest.approx((0.648, 0.872), abs=5e-4)
     assert all(math.isnan(x) for x in wilson_interval(0, 0))
+
+
+def _trials(variant: str, n: int, successes: int, replans: float, peaks: list[float]) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "variant": variant,
+            "start": [1 + i % 5 for i in range(n)],
+            "success": [i < successes for i in range(n)],
+            "replans": replans,
+            "short_replans": 0,
+            "slip": False,
+            "peak_fx_n": peaks,
+            "peak_fy_n": 0.0,
+            "peak_fz_n": 0.0,
+        }
+    )
+
+
+def test_comparison_states_the_predictive_targets_as_they_come_out() -> None:
+    """The targets are computed from the rows: met when they hold, 'not met' when one fails."""
+    fa = _trials("force-aware", 10, 8, 4.0, [41.0] * 10)
+    good = _trials("predictive", 10, 9, 1.0, [30.0] * 9 + [45.0])  # 90 %, 1 replan, 9/10 within 44 N
+    text = "\n".join(comparison_markdown(pd.concat([fa, good]), 40.0, "per_axis"))
+    assert "| predictive | 9/10 (90 %) |" in text and "| force-aware | 8/10 (80 %) |" in text
+    assert "- met: success >= 90 %" in text and "- met: mean replans <= 3" in text
+    assert "- met: >= 90 % of trials within 44 N" in text
+    assert "9 vs 8 successes of 10, 1.0 vs 4.0 replans per trial" in text
+    bad = _trials("predictive", 10, 8, 3.5, [30.0] * 8 + [45.0] * 2)
+    text = "\n".join(comparison_markdown(pd.concat([fa, bad]), 40.0, "per_axis"))
+    assert text.count("**not met**") == 3
+    # No force-predicting variant, no targets.
+    assert "What `" not in "\n".join(comparison_markdown(fa, 40.0, "per_axis"))
