@@ -533,7 +533,23 @@ class ExperimentConfig(_Section):
                 f"task.flower_arc_m ({self.task.flower_arc_m} m) lies beyond the branch's free tip "
                 f"(branch.tip_length_m = {self.branch.tip_length_m} m)"
             )
+        self._check_predictive()
         return self
+
+    def _check_predictive(self) -> None:
+        """A force-predicting planner predicts the branch's load from its rest shape; a sensor tared on a
+        preloaded start reads the change since the start instead, which it does not model."""
+        from branchbench import variants
+
+        predicting = [
+            v for v in {*self.campaign.variants, self.planner.variant} if variants.get(v).predicts_force
+        ]
+        if predicting and self.branch.rest_shape == "straight" and self.sensing.tare:
+            raise ValueError(
+                f"planner variant {sorted(predicting)[0]!r} predicts the load on a branch grasped at rest; "
+                "with branch.rest_shape = 'straight' and sensing.tare = true the sensor reads the change "
+                "since a preloaded start (leave the variant out, or set sensing.tare = false)"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (paths as strings)."""
