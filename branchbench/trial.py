@@ -471,16 +471,19 @@ class _TrialRun:
     def _plan(self, p: np.ndarray, quat_xyzw: np.ndarray, *, replan: bool) -> Plan:
         quat_goal = self.start_task.quat_goal_xyzw
         if self.predictor is not None:
-            pp = self.predictor.plan(
-                self.planner,
-                p,
-                quat_xyzw,
-                self.plan_rng,
-                quat_goal_xyzw=quat_goal,
-                failed_paths=self.failed if replan else (),
-            )
+            t0 = time.perf_counter()  # the whole call: its maps, a search given up at the upper bound
+            try:
+                pp = self.predictor.plan(
+                    self.planner,
+                    p,
+                    quat_xyzw,
+                    self.plan_rng,
+                    quat_goal_xyzw=quat_goal,
+                    failed_paths=self.failed if replan else (),
+                )
+            finally:
+                self.planning_s += time.perf_counter() - t0
             self.provisional = pp.provisional
-            self.planning_s += pp.plan.wall_time_s
             return pp.plan
         if replan:
             plan = self.planner.replan(
