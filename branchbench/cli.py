@@ -291,15 +291,11 @@ def plan_cmd(
         rig = TrialRig(cfg)
         start_task = rig.start_task(start_index, None if start_index else np.array(p_start))
         planner = rig.planner(cfg.planner.variant, start_task)
-        result = planner.plan(
-            p_start,
-            start_task.rest.quat_start_xyzw,
-            np.random.default_rng(seed_used),
-            quat_goal_xyzw=start_task.quat_goal_xyzw,
-        )
+        result, predicted = _plan_once(rig, start_task, planner, p_start, np.random.default_rng(seed_used))
         pc = cfg.planner
         meta = {
             **result.meta(),
+            **predicted,
             "seed": seed_used,
             "start_index": start_index,
             "branch_base": list(cfg.scene.branch_base_in_base_m),
@@ -335,6 +331,23 @@ def plan_cmd(
         )
         typer.echo(f"wrote {out}")
         typer.echo(f"wrote {fig_path}")
+
+
+def _plan_once(rig: Any, start_task: Any, planner: Any, p_start: Any, rng: Any) -> tuple[Any, dict[str, Any]]:
+    """The first plan of a trial from ``start_task``: a force-predicting variant plans through its
+    predictor (with the prior EI: no wrist data yet) and also returns what it assumed, for ``meta``."""
+    from branchbench import variants
+
+    q0, q_goal = start_task.rest.quat_start_xyzw, start_task.quat_goal_xyzw
+    if not variants.get(planner.variant).predicts_force:
+        return planner.plan(p_start, q0, rng, quat_goal_xyzw=q_goal), {}
+    pp = rig.predictor(start_task).plan(planner, p_start, q0, rng, quat_goal_xyzw=q_goal)
+    return pp.plan, {
+        "predicted_ei_n_m2": pp.ei_n_m2,
+        "predicted_limit_n": pp.limit_n,
+        "predicted_peak_n": pp.predicted_peak_n,
+        "provisional": pp.provisional,
+    }
 
 
 @app.command("execute")

@@ -227,6 +227,7 @@ def execute_closed_loop(
             rig.task,
             log,
             start_task=start_task,
+            predictor=rig.predictor(start_task) if variants.get(variant).predicts_force else None,
             first_waypoints=(plan.p_grasp_in_base, plan.quat_xyzw),
             record_qpos_hz=VIDEO_FPS if video_path else None,
         )

@@ -16,7 +16,9 @@ plans with it:
   :class:`~branchbench.force_model.WristForceModel`).
 * **Planning** (:class:`PredictedForceSet`): nodes and edges keep the predicted force level under the bound
   minus ``predictive.margin_n`` with EI at its upper confidence bound, so uncertainty makes the planner more
-  careful. The path ends at the least-loaded point of the goal region. If even the estimate's mean predicts
+  careful. The path ends at the least-loaded point of the goal region; when that point itself lies inside
+  the margin (but within the bound), the plan's limit is its level plus ``predictive.goal_slack_n``, never
+  above the bound. If even the estimate's mean predicts
   no point of the goal region within the bound, the planner says so at once, with the predicted minimum.
   If only the upper bound rules the goal out, the plan is made with the mean and is provisional: after
   ``predictive.learn_replan_m`` of travel the trial replans with what the wrist has taught.

@@ -235,3 +235,12 @@ def test_set_twice_is_refused() -> None:
         apply_sets(
             load_config("smoke"), [parse_set("branch.radius_m=0.005"), parse_set("branch.radius_m=0.004")]
         )
+
+
+def test_a_force_predicting_variant_refuses_a_tared_preloaded_start() -> None:
+    """The predictive planner models a branch grasped at rest; a reading tared on a preloaded start is the
+    change since the start. One line names the variant and the two ways out."""
+    with pytest.raises(ConfigError, match=r"'predictive' predicts the load .* sensing.tare = false"):
+        with_overrides(load_config("paper"), {"branch.rest_shape": "straight"})
+    assert with_overrides(load_config("paper"), {"branch.rest_shape": "straight", "sensing.tare": False})
+    assert "predictive" not in load_config("preloaded").campaign.variants

@@ -442,7 +442,7 @@ def test_a_feasible_set_and_a_cost_term_plug_in(
 
 def test_plan_command_writes_plan_and_figure(tmp_path: Path) -> None:
     runner = CliRunner()
-    for variant in ("baseline", "informed", "force-aware"):
+    for variant in ("baseline", "informed", "force-aware", "predictive"):
         out = tmp_path / f"{variant}.json"
         res = runner.invoke(
             app, ["plan", "--start", "3", "--variant", variant, "--seed", "4", "--out", str(out)]
@@ -468,6 +468,11 @@ def test_plan_command_writes_plan_and_figure(tmp_path: Path) -> None:
             "config_digest",
         ):
             assert key in meta, key
+        # The predictive variant plans through its predictor (prior EI) and says what it assumed.
+        predicted = {"predicted_ei_n_m2", "predicted_limit_n", "predicted_peak_n", "provisional"}
+        assert predicted <= set(meta) if variant == "predictive" else not predicted & set(meta)
+        if variant == "predictive":
+            assert meta["predicted_peak_n"] <= meta["predicted_limit_n"] <= 40.0
         assert meta["seed"] == 4 and meta["start_index"] == 3
     # Same config and seed: the same bytes, but for the measured wall time.
     again = tmp_path / "again.json"

@@ -57,7 +57,9 @@ def test_a_rest_shape_simulation_refuses_another_start(rig) -> None:
 
 def test_preloaded_start_matches_the_model_shape(cfg) -> None:
     """The straight rod of branch.rest_shape = "straight" is placed, preloaded, on the model's curve."""
-    c = with_overrides(cfg, {"branch.rest_shape": "straight", "branch.grasp": "ball"})
+    c = with_overrides(
+        cfg, {"branch.rest_shape": "straight", "branch.grasp": "ball", "campaign.variants": ["informed"]}
+    )
     rig = TrialRig(c)
     sim = rig.simulation(rig.task.start(1))
     for st in rig.task.starts:
