@@ -1,4 +1,4 @@
-"""Benchmark the full campaign (not a test): wall time of 3 variants x 5 starts x 10 trials.
+"""Benchmark the full campaign (not a test): wall time of the config's variants x 5 starts x 10 trials.
 
 Target (issue 5, 2-core machine): <= 15 minutes. Also prints the per-trial real-time factor (simulated
 trial time / CPU time of the trial: planner + controller + physics + logging).

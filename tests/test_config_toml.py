@@ -46,3 +46,8 @@ values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=4), max_le
 def test_writer_round_trips_tables_of_scalars_and_arrays(data: dict) -> None:
     """Any keys (quoted when not bare), any strings (escapes, DEL, unicode), floats exactly (repr)."""
     assert tomllib.loads(dumps(data)) == data
+
+
+def test_a_key_ending_in_a_newline_is_quoted() -> None:
+    """The case hypothesis found: a bare-key pattern anchored with '$' also accepts a trailing newline."""
+    assert tomllib.loads(dumps({"0\n": {"a": 1}})) == {"0\n": {"a": 1}}
