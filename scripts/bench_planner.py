@@ -44,6 +44,7 @@ import numpy as np
 
 from branchbench.config import load_config, with_overrides
 from branchbench.planner import Planner
+from branchbench.rig import TrialRig
 
 
 def _import_ompl():  # type: ignore[no-untyped-def]
@@ -149,7 +150,7 @@ def main() -> None:
     timed = with_overrides(
         base,
         {
-            "planner.max_iterations": 10**9,
+            "planner.max_iterations": 1_000_000,  # the config's cap; the time budget binds first
             "planner.refine_time_s": args.budget,
             "planner.max_time_s": args.budget,
         },
@@ -157,7 +158,8 @@ def main() -> None:
     first_only = with_overrides(base, {"planner.refine_iterations": 0, "planner.refine_time_s": 0.0})
     start = np.array(base.campaign.starts_m[args.start - 1])
     goal = np.array(base.campaign.goal_m)
-    quat = base.campaign.start_quat_xyzw
+    # The start orientation of the task (the gripper on the natural branch's tangent), as in a trial.
+    quat = TrialRig(base).task.start(args.start).rest.quat_start_xyzw
     space, si = ompl_space(ob, pc)
 
     line = np.linalg.norm(goal - start) - pc.goal_radius_m
