@@ -6,11 +6,13 @@
 #   4. a stiffer, slightly variable branch                 -> results/stiff/       (configs/stiff.toml)
 #   5. a branch of unknown stiffness (E +-30 % per trial)  -> results/unknown-stiffness/
 #   6. a sweep of branch stiffness, 3.4-13.6 GPa           -> results/sweep-stiffness/
-#   7. check: the regenerated start-1 rows of results/paper/trials.csv equal the committed ones (outcomes,
+#   7. what pointing the flower costs (load at the goal against the camera's direction)
+#                                                           -> results/calibration/camera_cost.csv
+#   8. check: the regenerated start-1 rows of results/paper/trials.csv equal the committed ones (outcomes,
 #      replans, numbers to 1e-6 relative; timing columns aside)
 # Creates .venv when absent and installs scripts/requirements-lock.txt into it (exact versions), then the
 # package without dependencies. RESUME=1 resumes interrupted campaigns instead of starting afresh;
-# WORKERS=N sets the worker count (default: all cores); EXTRA=0 runs only steps 1, 2 and 7.
+# WORKERS=N sets the worker count (default: all cores); EXTRA=0 runs only steps 1, 2 and 8.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -37,6 +39,7 @@ if [ "${EXTRA:-1}" = "1" ]; then
   $BB sweep --config configs/paper.toml --set branch.youngs_modulus_pa=3.4e9,4.8e9,6.8e9,9.6e9,13.6e9 \
     --trials 3 --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
   $BB report results/sweep-stiffness
+  .venv/bin/python scripts/camera_cost.py --sim
 fi
 .venv/bin/python scripts/check_reproduction.py results/paper/trials.csv --starts 1
 echo "done in $(( $(date +%s) - start )) s: results/safety-map/, results/paper/, results/preloaded/," \
