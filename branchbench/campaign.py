@@ -24,7 +24,7 @@ from typing import Any
 
 from branchbench import variants as variant_registry
 from branchbench.atomic import atomic_path
-from branchbench.config import ExperimentConfig
+from branchbench.config import ExperimentConfig, with_default_cache
 from branchbench.errors import ConfigError, DiskFullError, OutputPathError
 from branchbench.run_dir import (
     MCAP_DIR,
@@ -204,6 +204,7 @@ def run_campaign(
     """
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    cfg = with_default_cache(cfg, out_dir)  # the dense maps go to out_dir/cache unless the config says
     if (out_dir / "sweep.json").exists():  # branchbench.sweep.SWEEP_JSON
         raise ConfigError(f"{out_dir}: holds a sweep (sweep.json), not a campaign; give another --out")
     lock, rows = open_run_dir(cfg, out_dir, fresh, specs)

@@ -167,6 +167,8 @@ def dense_map_files(cfg: ExperimentConfig, rig: Any) -> dict[str, bytes]:
         keys.append(rig.safety_map(start_task).dense.key)
         if predicts:  # the rest-aware map of each start's branch, which the predictive planner reads
             keys.append(rig.force_field(start_task).dense_key)
+    if cfg.model.cache_dir is None:  # run_campaign sets it (config.with_default_cache)
+        raise ValueError("dense_map_files: model.cache_dir is unset, so there are no cache files to ship")
     files = {}
     for key in dict.fromkeys(keys):
         path = Path(cfg.model.cache_dir) / f"dense_map_{key}.npz"  # safety_map's cache naming

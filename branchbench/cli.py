@@ -186,6 +186,7 @@ def safety_map_cmd(
     """
     with user_errors():
         from branchbench.atomic import ensure_dir
+        from branchbench.config import with_default_cache
         from branchbench.progress import phase_progress
         from branchbench.report_safety_map import write_safety_map_outputs
 
@@ -194,6 +195,7 @@ def safety_map_cmd(
             {"safety_map.samples": samples, "safety_map.seed": seed, "safety_map.out_dir": out},
             sets,
         )
+        cfg = with_default_cache(cfg, cfg.safety_map.out_dir)
         ensure_dir(cfg.safety_map.out_dir)
         with phase_progress() as progress:
             paths = write_safety_map_outputs(cfg, cfg.safety_map.out_dir, progress)
@@ -275,7 +277,7 @@ def plan_cmd(
     with user_errors():
         import numpy as np
 
-        from branchbench.config import with_overrides
+        from branchbench.config import with_default_cache, with_overrides
         from branchbench.plan_figure import plan_figure
         from branchbench.plan_file import PlanFile, save_plan
         from branchbench.rig import TrialRig
@@ -288,7 +290,7 @@ def plan_cmd(
         seed_used = c.seed if seed is None else seed
         fig_path = plot if plot is not None else out.with_suffix(".png")
         _check_plan_outputs(out, fig_path)
-        rig = TrialRig(cfg)
+        rig = TrialRig(with_default_cache(cfg, out.parent))
         start_task = rig.start_task(start_index, None if start_index else np.array(p_start))
         planner = rig.planner(cfg.planner.variant, start_task)
         result, predicted = _plan_once(rig, start_task, planner, p_start, np.random.default_rng(seed_used))
@@ -382,10 +384,11 @@ def execute_cmd(
     OUT/summary.json (outcome, goal offset, peak force per axis and norm, slip, sim and wall time, steps).
     """
     with user_errors():
+        from branchbench.config import with_default_cache
         from branchbench.execute import execute_closed_loop, execute_plan
         from branchbench.plan_file import load_plan
 
-        cfg = load(config, sets=sets)
+        cfg = with_default_cache(load(config, sets=sets), out)
         pf = load_plan(plan)
         run = execute_closed_loop if replan else execute_plan
         outputs = run(cfg, pf, out, start_index=start, seed=seed, video_path=video, plan_path=plan)

@@ -14,6 +14,8 @@ shipped with the package (:mod:`branchbench.packaged`); anything else is a path.
 other path on the command line; they are kept as written, so a config (and the ``run.json`` that records it)
 means the same on any machine. The rule is the same for a packaged config, a file in ``configs/`` and a
 ``--set``: ``branchbench run-trials --config paper`` run from ``~/exp`` writes ``~/exp/results/paper``.
+``model.cache_dir`` is unset by default: each command then caches inside its own output directory
+(:func:`with_default_cache`), so nothing outside it is written.
 
 Apply command-line flags with :func:`with_overrides`, and ``--set KEY=VALUE`` with :func:`apply_sets`
 (:func:`parse_set` reads one, with several values for a sweep); both re-validate.
@@ -208,8 +210,10 @@ class ModelConfig(_Section):
     )
     dense_r_cells: int = Field(71, ge=4, le=1000, description="Dense map cells along r/L in [0, 1].")
     dense_z_cells: int = Field(141, ge=4, le=2000, description="Dense map cells along z/L in [-1, 1].")
-    cache_dir: Path = Field(
-        Path("results/cache"), description="Directory for the on-disk dense safety map cache."
+    cache_dir: Path | None = Field(
+        None,
+        description="Directory for the on-disk dense-map cache. Unset: cache/ inside the command's output "
+        "directory (see with_default_cache); a Python caller that leaves it unset caches in memory only.",
     )
 
 
@@ -710,11 +714,22 @@ def with_overrides(
 
 
 # ----------------------------------------------------------------------------------- --set KEY=VALUE
+def with_default_cache(cfg: ExperimentConfig, out_dir: Path) -> ExperimentConfig:
+    """``cfg`` with ``model.cache_dir`` set to ``out_dir/cache`` when the config leaves it unset.
+
+    Every command caches the dense maps inside its own output directory, so nothing outside it is written
+    (``safety-map --out X`` run from ``/`` writes only under ``X``). An explicit ``model.cache_dir`` wins.
+    """
+    if cfg.model.cache_dir is not None:
+        return cfg
+    return with_overrides(cfg, {"model.cache_dir": str(Path(out_dir) / "cache")})
+
+
 PATH_FIELDS = tuple(
     f"{section}.{name}"
     for section, sfield in ExperimentConfig.model_fields.items()
     for name, field in sfield.annotation.model_fields.items()  # type: ignore[union-attr]
-    if field.annotation is Path
+    if field.annotation in (Path, Path | None)
 )
 """Every path field, dotted; each is relative to the working directory (module docstring)."""
 

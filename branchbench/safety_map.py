@@ -166,8 +166,15 @@ def build_dense_map(
     return DenseMap(r_hat, z_hat, zones, force, energy, A, model_key(cfg, rest))
 
 
-def _cache_path(cfg: ModelConfig, rest: np.ndarray | None = None) -> Path:
+def _cache_path(cfg: ModelConfig, rest: np.ndarray | None = None) -> Path | None:
+    """Where the map of these settings is cached on disk; None when ``cfg.cache_dir`` is unset."""
+    if cfg.cache_dir is None:
+        return None
     return Path(cfg.cache_dir) / f"dense_map_{model_key(cfg, rest)}.npz"
+
+
+#: Maps built without a disk cache (``model.cache_dir`` unset), by key, for the life of the process.
+_MEMORY_CACHE: dict[str, DenseMap] = {}
 
 
 def save_dense_map(dense: DenseMap, path: Path) -> None:
@@ -220,8 +227,16 @@ def load_or_build_dense_map(
     use_cache: bool = True,
     rest: np.ndarray | None = None,
 ) -> DenseMap:
-    """The dense map for ``model``'s settings (and rest shape), from the disk cache when present and valid."""
+    """The dense map for ``model``'s settings (and rest shape), from the disk cache when present and valid.
+
+    With ``model.cache_dir`` unset nothing is written: the map is kept in memory for this process.
+    """
     path = _cache_path(model.cfg, rest)
+    if path is None:
+        key = model_key(model.cfg, rest)
+        if not use_cache or key not in _MEMORY_CACHE:
+            _MEMORY_CACHE[key] = build_dense_map(model, progress, rest=rest)
+        return _MEMORY_CACHE[key]
     if use_cache:
         check_output_path(path)  # a planted directory or link is refused before a 5 s build, not after
     if use_cache and path.is_file():

@@ -191,6 +191,7 @@ def run_sweep(
 
     from branchbench.atomic import ensure_dir
     from branchbench.campaign import run_campaign, trial_specs
+    from branchbench.config import with_default_cache
     from branchbench.run_lock import RunLock
 
     out_dir = ensure_dir(sweep.out_dir)
@@ -202,7 +203,7 @@ def run_sweep(
             specs = trial_specs(point.cfg, sweep.variants, sweep.starts, sweep.trials)
             with progress(i, point) if progress else nullcontext(None) as callback:
                 summary = run_campaign(
-                    point.cfg,
+                    with_default_cache(point.cfg, out_dir),  # one cache for every point: DIR/cache
                     out_dir / point.name,
                     specs,
                     workers=workers,

@@ -18,7 +18,9 @@ from pathlib import Path
 import pandas as pd
 
 from branchbench.campaign import TRIALS_CSV, run_campaign, trial_specs
-from branchbench.config import load_config
+from branchbench.config import load_config, with_default_cache
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 
 def main() -> None:
@@ -27,7 +29,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args()
-    cfg = load_config(args.config)
+    cfg = with_default_cache(load_config(args.config), RESULTS)
     specs = trial_specs(cfg)
     walls, rtfs = [], []
     for _ in range(args.repeats):

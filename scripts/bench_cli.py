@@ -5,8 +5,8 @@ dense-map cache (one untimed run first builds or loads it), each as a subprocess
 range of the repeats next to the targets of issue 11 (--help <= 0.5 s, safety-map <= 3 s). Then (c) times
 the two safety-map figures in this process (matplotlib already imported), the part of (b) that drawing costs.
 
-Paths in a config are relative to the working directory, so run it where the dense-map cache should be
-(the repository root reuses results/cache):
+The timed command caches its dense map in ``<tmp>/cache`` (its output directory); run it from the repository
+root (the in-process part (c) reuses results/cache):
 
     .venv/bin/python scripts/bench_cli.py [--repeats 5] [--config paper]
 
@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 TARGETS_S = {"--help": 0.5, "safety-map --samples 200": 3.0}
 
@@ -58,12 +60,12 @@ def report(name: str, times: list[float]) -> None:
 
 def time_figures(config: str, repeats: int) -> None:
     """In-process medians of Fig. 4 (safety_map.png) and Fig. 2a (branch_shapes.png), 200 samples."""
-    from branchbench.config import load_config
+    from branchbench.config import load_config, with_default_cache
     from branchbench.model import BranchModel
     from branchbench.report_safety_map import plot_branch_shapes, plot_safety_map
     from branchbench.safety_map import load_or_build_dense_map, sample_safety_map
 
-    cfg = load_config(config)
+    cfg = with_default_cache(load_config(config), RESULTS)
     model = BranchModel(cfg.model)
     dense = load_or_build_dense_map(model)
     L = cfg.branch.grasp_arc_length_m

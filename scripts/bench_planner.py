@@ -42,9 +42,11 @@ from pathlib import Path
 
 import numpy as np
 
-from branchbench.config import load_config, with_overrides
+from branchbench.config import load_config, with_default_cache, with_overrides
 from branchbench.planner import Planner
 from branchbench.rig import TrialRig
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 
 def _import_ompl():  # type: ignore[no-untyped-def]
@@ -144,7 +146,8 @@ def main() -> None:
 
     # The same goal ball for both: no servo margin inside branchbench's.
     base = with_overrides(
-        load_config(args.config), {"planner.variant": "baseline", "planner.goal_margin_m": 0.0}
+        with_default_cache(load_config(args.config), RESULTS),
+        {"planner.variant": "baseline", "planner.goal_margin_m": 0.0},
     )
     pc = base.planner
     timed = with_overrides(

@@ -17,15 +17,18 @@ import argparse
 import statistics
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 
-from branchbench.config import load_config, with_overrides
+from branchbench.config import load_config, with_default_cache, with_overrides
 from branchbench.planner import Planner
 from branchbench.predictive import Predictor
 from branchbench.provenance import package_versions
 from branchbench.rig import TrialRig
 from branchbench.trial import TrialSpec, trial_seed
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 TIMES: dict[str, list[float]] = defaultdict(list)
 
@@ -70,7 +73,7 @@ def main() -> None:
     v = package_versions()
     print(f"casadi {v.get('casadi')}, mujoco {v.get('mujoco')}, numpy {v.get('numpy')}")
     _instrument()
-    paper = load_config("paper")
+    paper = with_default_cache(load_config("paper"), RESULTS)
     stiff = with_overrides(paper, {"campaign.max_replans": 30})  # bounds force-aware's chatter
     for label, scale in (("nominal branch", 1.0), ("branch 1.3x stiffer than assumed", 1.3)):
         rig = TrialRig(stiff)

@@ -12,12 +12,15 @@ import argparse
 import os
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
-from branchbench.config import load_config
+from branchbench.config import load_config, with_default_cache
 from branchbench.model import BranchModel
 from branchbench.safety_map import SafetyMap, build_dense_map, sample_safety_map
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 
 def main() -> None:
@@ -25,7 +28,7 @@ def main() -> None:
     ap.add_argument("--config", default="configs/paper.toml")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    cfg = load_config(args.config)
+    cfg = with_default_cache(load_config(args.config), RESULTS)
     model = BranchModel(cfg.model)
     L = cfg.branch.grasp_arc_length_m
     model.solve(0.3, 0.8, L)  # build the solvers once (not timed: build once, then solve)

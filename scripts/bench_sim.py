@@ -25,10 +25,12 @@ import mujoco
 import numpy as np
 
 import branchbench.simulation as simulation
-from branchbench.config import load_config
+from branchbench.config import load_config, with_default_cache
 from branchbench.log import TrialLog
 from branchbench.provenance import package_versions
 from branchbench.rig import TrialRig
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 
 class _TimedStep:
@@ -66,7 +68,7 @@ def main() -> None:
     ap.add_argument("--config", default="paper")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    cfg = load_config(args.config)
+    cfg = with_default_cache(load_config(args.config), RESULTS)
     rig = TrialRig(cfg)
     v = package_versions()
     print(f"mujoco {v.get('mujoco')}, numpy {v.get('numpy')}; rod segments {cfg.branch.segments}")

@@ -31,11 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from branchbench.config import ExperimentConfig, load_config, with_overrides
+from branchbench.config import ExperimentConfig, load_config, with_default_cache, with_overrides
 from branchbench.force_model import WristForceModel
 from branchbench.model import BranchModel
 from branchbench.orientation import quat_angle_rad, slerp_along_path
 from branchbench.task import TaskGeometry, build_task
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 MARGIN_N = 5.0  # rule (a): at least this far below the bound
 INFORMED_BAND_N = (40.0, 60.0)  # rule (c)
@@ -325,7 +327,7 @@ def main() -> None:
     ap.add_argument("--confirm", action="store_true", help="check the config itself in the simulation")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    cfg = load_config(args.config)
+    cfg = with_default_cache(load_config(args.config), RESULTS)
     if args.confirm:
         rows = confirm(cfg, args.plan_seed, max(args.plans, 1))
         zones = zones_vs_force(cfg)

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from branchbench.atomic import write_text
-from branchbench.config import load_config, with_overrides
+from branchbench.config import load_config, with_default_cache, with_overrides
 from branchbench.force_stop import force_level
 from branchbench.kinematics import quat_xyzw_to_matrix
 from branchbench.orientation import slerp_along_path
@@ -32,6 +32,8 @@ from branchbench.predictive import goal_probe
 from branchbench.provenance import provenance
 from branchbench.rig import TrialRig
 from branchbench.task import flower_in_base
+
+RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
 OUT = Path("results/calibration/camera_cost.csv")
 
@@ -84,7 +86,7 @@ def main() -> None:
     ap.add_argument("--angles", default="0,15,30,45,60,90")
     ap.add_argument("--sim", action="store_true")
     args = ap.parse_args()
-    base = TrialRig(load_config(args.config))
+    base = TrialRig(with_default_cache(load_config(args.config), RESULTS))
     rows = []
     for angle in (float(a) for a in args.angles.split(",")):
         rig = TrialRig(with_overrides(base.cfg, {"task.camera_m": _turned_camera(base, angle)}))

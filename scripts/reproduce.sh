@@ -25,19 +25,20 @@ fi
 BB=.venv/bin/branchbench
 MODE=--fresh
 [ "${RESUME:-0}" = "1" ] && MODE=--resume
+CACHE=(--set model.cache_dir=results/cache)  # one dense-map cache for every step (default: per output dir)
 start=$(date +%s)
 campaign() {  # config, out dir
-  $BB run-trials --config "$1" $MODE ${WORKERS:+--workers "$WORKERS"}
+  $BB run-trials --config "$1" "${CACHE[@]}" $MODE ${WORKERS:+--workers "$WORKERS"}
   $BB report "$2"
 }
-$BB safety-map --config configs/paper.toml
+$BB safety-map --config configs/paper.toml "${CACHE[@]}"
 campaign configs/paper.toml results/paper
 if [ "${EXTRA:-1}" = "1" ]; then
   campaign configs/preloaded.toml results/preloaded
   campaign configs/stiff.toml results/stiff
   campaign configs/unknown-stiffness.toml results/unknown-stiffness
   $BB sweep --config configs/paper.toml --set branch.youngs_modulus_pa=3.4e9,4.8e9,6.8e9,9.6e9,13.6e9 \
-    --trials 3 --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
+    "${CACHE[@]}" --trials 3 --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
   $BB report results/sweep-stiffness
   .venv/bin/python scripts/camera_cost.py --sim
 fi

@@ -147,3 +147,21 @@ def test_flags_override_set_which_overrides_the_file(tmp_path: Path) -> None:
     meta = json.loads((out / "safety_map.json").read_text())
     assert meta["config"]["safety_map"]["samples"] == 7 and meta["seed"] == 4
     assert len(pd.read_csv(out / "safety_map.csv")) == 7
+
+
+def test_commands_write_only_under_their_output(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With model.cache_dir unset, the dense-map cache goes inside each command's output directory, so the
+    working directory (here an empty one; `cd /` for a user) is left as it was."""
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    out = tmp_path / "sm"
+    res = runner.invoke(app, ["safety-map", "--config", "smoke", "--samples", "3", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    plan = tmp_path / "p" / "plan.json"
+    res = runner.invoke(app, ["plan", "--config", "smoke", "--variant", "informed", "--out", str(plan)])
+    assert res.exit_code == 0, res.output
+    assert list(cwd.iterdir()) == []
+    assert list((out / "cache").glob("dense_map_*.npz")) and list(
+        (plan.parent / "cache").glob("dense_map_*.npz")
+    )

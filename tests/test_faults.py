@@ -339,6 +339,12 @@ def test_killing_only_the_parent_kills_its_workers_and_resume_matches(cfg_file: 
 # --- Ctrl-C during start-up -------------------------------------------------------------------------
 
 
+def _default_sigint() -> None:
+    """A terminal's foreground job: SIGINT at its default. A suite run as a background job of a
+    non-interactive shell inherits SIGINT ignored, and Python then never raises KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("delay_s", [0.06, 0.15, 0.3, 0.6])
 def test_ctrl_c_during_start_up_is_one_line(cfg_file: Path, tmp_path: Path, delay_s: float) -> None:
     """The first ~0.5 s are imports (typer, pydantic, numpy, mujoco, casadi): a KeyboardInterrupt there used
@@ -347,6 +353,7 @@ def test_ctrl_c_during_start_up_is_one_line(cfg_file: Path, tmp_path: Path, dela
         [sys.executable, "-m", "branchbench", "run-trials", "--config", str(cfg_file),
          "--out", str(tmp_path / "o"), "--variants", "baseline", "--starts", "1", "--trials", "1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=_default_sigint,
     )  # fmt: skip
     time.sleep(delay_s)
     proc.send_signal(signal.SIGINT)
