@@ -675,7 +675,8 @@ def _write_report(
         **ctx.info,
     }
     summary = out / "summary.md"
-    comparison = report_tables.comparison_markdown(trials, ctx.threshold_n, ctx.threshold_mode)
+    jitter = ctx.config.campaign.youngs_modulus_jitter if ctx.config is not None else 0.0
+    comparison = report_tables.comparison_markdown(trials, ctx.threshold_n, ctx.threshold_mode, jitter)
     write_text(summary, report_tables.summary_markdown(checks, trials, info, notes, comparison))
     paths.append(summary)
     return paths

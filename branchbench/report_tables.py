@@ -555,12 +555,25 @@ def summary_markdown(
 
 
 #: Targets of the force-predicting planner (issue 9), tested beside the paper's force-aware figures.
-PREDICTIVE_TARGETS = {"success": 0.90, "mean_replans": 3.0, "within_tolerance": 0.90}
+#: Targets of a force-predicting variant (issue 9): in the calibrated config, where the planner is told the
+#: branch's stiffness, and where it is not (E drawn per trial, ``campaign.youngs_modulus_jitter`` > 0; the
+#: issue's campaign uses +-30 %). None: no target on that figure.
+PREDICTIVE_TARGETS: dict[str, float | None] = {"success": 0.90, "mean_replans": 3.0, "within_tolerance": 0.90}
+PREDICTIVE_TARGETS_UNKNOWN_STIFFNESS: dict[str, float | None] = {
+    "success": 0.85,
+    "mean_replans": None,
+    "within_tolerance": 0.90,
+}
 
 
-def comparison_markdown(trials: pd.DataFrame, threshold_n: float, threshold_mode: str) -> list[str]:
+def comparison_markdown(
+    trials: pd.DataFrame, threshold_n: float, threshold_mode: str, stiffness_jitter: float = 0.0
+) -> list[str]:
     """Every variant of the run against the paper's force-aware figures (Table I and V-C), and what a
-    force-predicting variant adds (beyond the paper): success with its interval, replans, peaks."""
+    force-predicting variant adds (beyond the paper): success with its interval, replans, peaks.
+
+    ``stiffness_jitter`` (the run's ``campaign.youngs_modulus_jitter``) picks the targets: the planner knows
+    the branch's stiffness when it is 0, and does not otherwise."""
     peak = _peak_column(trials, threshold_mode)
     tol = 1.1 * threshold_n
     lines = [
@@ -588,7 +601,7 @@ def comparison_markdown(trials: pd.DataFrame, threshold_n: float, threshold_mode
             f"{st['max']:.1f} | {st['slips']} |"
         )
     lines.append("")
-    return lines + _predictive_lines(stats, tol)
+    return lines + _predictive_lines(stats, tol, stiffness_jitter)
 
 
 def _percent_interval(k: int, n: int) -> str:
@@ -616,7 +629,7 @@ def _variant_stats(tv: pd.DataFrame, pk: pd.Series, thr: float, tol: float) -> d
     }
 
 
-def _predictive_lines(stats: dict[str, dict[str, Any]], tol: float) -> list[str]:
+def _predictive_lines(stats: dict[str, dict[str, Any]], tol: float, stiffness_jitter: float) -> list[str]:
     """For each force-predicting variant: its targets met or not, and the gain over force-aware."""
     from branchbench import variants
 
@@ -625,14 +638,8 @@ def _predictive_lines(stats: dict[str, dict[str, Any]], tol: float) -> list[str]
     for v, st in stats.items():
         if v not in reg or not reg[v].predicts_force:
             continue
-        t = PREDICTIVE_TARGETS
-        checks = [
-            (f"success >= {100 * t['success']:.0f} %", st["k"] >= t["success"] * st["n"]),
-            (f"mean replans <= {t['mean_replans']:.0f} (paper: 20)", st["replans"] <= t["mean_replans"]),
-            (f">= {100 * t['within_tolerance']:.0f} % of trials within {tol:.0f} N",
-             st["within_tol"] >= t["within_tolerance"] * st["n"]),
-        ]  # fmt: skip
-        lines += [f"### What `{v}` adds", ""]
+        lines += [f"### What `{v}` adds", "", _targets_basis(stiffness_jitter), ""]
+        checks = _target_checks(st, tol, stiffness_jitter)
         lines += [f"- {'met' if ok else '**not met**'}: {what}" for what, ok in checks]
         fa = stats.get(variants.paper_table_variant())
         if fa is not None:
@@ -645,6 +652,34 @@ def _predictive_lines(stats: dict[str, dict[str, Any]], tol: float) -> list[str]
             )
         lines.append("")
     return lines
+
+
+def _targets_basis(stiffness_jitter: float) -> str:
+    if stiffness_jitter > 0:
+        return (
+            "Targets for a branch of unknown stiffness (E varies "
+            f"+-{100 * stiffness_jitter:.0f} % per trial; the planner is told the nominal E):"
+        )
+    return "Targets for a branch of known stiffness (the calibrated config):"
+
+
+def _target_checks(st: dict[str, Any], tol: float, stiffness_jitter: float) -> list[tuple[str, bool]]:
+    t = PREDICTIVE_TARGETS_UNKNOWN_STIFFNESS if stiffness_jitter > 0 else PREDICTIVE_TARGETS
+    checks = []
+    if t["success"] is not None:
+        checks.append((f"success >= {100 * t['success']:.0f} %", st["k"] >= t["success"] * st["n"]))
+    if t["mean_replans"] is not None:
+        checks.append(
+            (f"mean replans <= {t['mean_replans']:.0f} (paper: 20)", st["replans"] <= t["mean_replans"])
+        )
+    if t["within_tolerance"] is not None:
+        checks.append(
+            (
+                f">= {100 * t['within_tolerance']:.0f} % of trials within {tol:.0f} N",
+                st["within_tol"] >= t["within_tolerance"] * st["n"],
+            )
+        )
+    return checks
 
 
 def flower_markdown(trials: pd.DataFrame) -> list[str]:

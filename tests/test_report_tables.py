@@ -64,3 +64,17 @@ def test_comparison_states_the_predictive_targets_as_they_come_out() -> None:
     assert text.count("**not met**") == 3
     # No force-predicting variant, no targets.
     assert "What `" not in "\n".join(comparison_markdown(fa, 40.0, "per_axis"))
+
+
+def test_unknown_stiffness_has_its_own_targets() -> None:
+    """With E jittered per trial the issue's targets are success >= 85 % and 90 % within 44 N (no replan
+    target): 86 % passes there and fails the 90 % of the known-stiffness campaign."""
+    fa = _trials("force-aware", 50, 40, 4.0, [41.0] * 50)
+    pred = _trials("predictive", 50, 43, 5.0, [30.0] * 50)  # 86 %, 5 replans per trial
+    known = "\n".join(comparison_markdown(pd.concat([fa, pred]), 40.0, "per_axis"))
+    assert "known stiffness" in known and "- **not met**: success >= 90 %" in known
+    assert "- **not met**: mean replans <= 3" in known
+    unknown = "\n".join(comparison_markdown(pd.concat([fa, pred]), 40.0, "per_axis", stiffness_jitter=0.3))
+    assert "unknown stiffness (E varies +-30 % per trial" in unknown
+    assert "- met: success >= 85 %" in unknown and "mean replans <=" not in unknown
+    assert "- met: >= 90 % of trials within 44 N" in unknown
