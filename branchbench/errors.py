@@ -52,9 +52,18 @@ class SolverError(BranchbenchError):
 
 
 class NoPlanError(BranchbenchError):
-    """The planner found no path within its budget."""
+    """The planner found no path within its budget.
+
+    Attributes:
+        iterations: The search iterations spent before giving up (0: refused before searching); a trial's
+            time limit counts them.
+    """
 
     exit_code = 4
+
+    def __init__(self, message: str, iterations: int = 0) -> None:
+        super().__init__(message)
+        self.iterations = iterations
 
 
 class SimulationError(BranchbenchError):

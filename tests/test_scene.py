@@ -1,4 +1,5 @@
-"""The MuJoCo scene: composition, smoke stepping, rod physics, and the default placement criterion."""
+"""The MuJoCo scene: composition, smoke stepping, and the default placement criterion (the rod's physics:
+test_branch_rod.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ import pytest
 
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.overrides import with_overrides
+from branchbench.sim.branch_rod import branch_geometry, node_positions
 from branchbench.sim.kinematics import ARM_JOINTS
-from branchbench.sim.scene import branch_geometry, build_scene, check_warnings
+from branchbench.sim.scene import build_scene, check_warnings
 
 
 @pytest.fixture(scope="module")
@@ -27,14 +29,17 @@ def test_composition(scene, cfg) -> None:
     geo = scene.geometry
     assert scene.joint_names == ARM_JOINTS
     assert m.nu == 6
-    assert m.nflex == 1
-    # A vertex sits exactly at the grasp arc length L (float round-off only).
+    assert m.nflex == 0  # the branch is a chain of rigid segments (branchbench.sim.branch_rod)
+    # A node sits exactly at the grasp arc length L (float round-off only).
     assert geo.arc_length_m[geo.grasp_vertex] == pytest.approx(cfg.branch.grasp_arc_length_m, abs=1e-12)
-    # The free tip takes edges of the same length: 0.10 m at L / segments = 3.3 cm is 3 edges.
+    # The free tip takes segments of the same length: 0.10 m at L / segments = 6.7 cm is 2 segments.
     n_tip = round(cfg.branch.tip_length_m / (cfg.branch.grasp_arc_length_m / cfg.branch.segments))
-    assert n_tip == 3 and geo.n_vertices == cfg.branch.segments + 1 + n_tip
-    # The first edge is clamped: vertices 0 and 1 have no bodies of their own.
-    assert (scene.ids.vertex_body[:2] == -1).all() and (scene.ids.vertex_body[2:] >= 0).all()
+    assert n_tip == 2 and geo.n_vertices == cfg.branch.segments + 1 + n_tip
+    # Every node has its three hinges (bend x, bend y, twist), and the base its axial slide: 6 arm joints.
+    assert scene.ids.hinge_qpos.shape == (geo.n_segments, 3) and len(np.unique(scene.ids.hinge_qpos)) == 3 * (
+        geo.n_segments
+    )
+    assert m.njnt == 6 + 3 * geo.n_segments + 1
     # Actuator torque limits are the URDF efforts (150 N m shoulder/elbow, 28 N m wrists).
     assert m.actuator_forcerange[scene.ids.arm_actuators, 1].tolist() == [150, 150, 150, 28, 28, 28]
 
@@ -60,31 +65,8 @@ def test_default_scene_steps_without_warnings(scene, cfg) -> None:
     assert np.abs(d.qpos[scene.ids.arm_qpos] - q).max() < 1.5e-3
     base = np.array(cfg.scene.branch_base_in_base_m)
     g = scene.geometry.grasp_vertex
-    assert np.linalg.norm(d.flexvert_xpos[g] - (base + [0, 0, cfg.branch.grasp_arc_length_m])) < 1e-3
-
-
-def test_tip_stiffness_matches_cantilever(cfg) -> None:
-    """Small-deflection cantilever: delta = F L_eff^3 / (3 EI).
-
-    The first edge is pinned and the discrete curvature lives on half-edges, so the effective clamp is at the
-    middle of the first edge: L_eff = L - ds/2.
-    """
-    c = with_overrides(cfg, {"scene.gravity_m_s2": 0.0})
-    sc = build_scene(c)
-    m = sc.model
-    d = mujoco.MjData(m)
-    g = sc.geometry.grasp_vertex
-    mujoco.mj_forward(m, d)
-    p0 = d.flexvert_xpos[g].copy()
-    force = 0.2  # [N]: deflection ~1.3 cm = 1.3% of L, well inside the linear range
-    d.xfrc_applied[sc.ids.vertex_body[g], 0] = force
-    mujoco.mj_step(m, d, 1000)  # 2 s: the damped rod is settled to < 1e-6 m after 1 s
-    check_warnings(d, d.time)
-    delta = d.flexvert_xpos[g, 0] - p0[0]
-    L_eff = c.branch.grasp_arc_length_m - sc.geometry.ds_m / 2
-    expected = force * L_eff**3 / (3 * c.branch.bending_stiffness_n_m2)
-    # Issue 3 asks for 10%; the discrete elastic rod with 20 edges matches to ~0.1% (measured).
-    assert delta == pytest.approx(expected, rel=0.10)
+    nodes = node_positions(d, scene.ids.segment_body, scene.ids.tip_site)
+    assert np.linalg.norm(nodes[g] - (base + [0, 0, cfg.branch.grasp_arc_length_m])) < 1e-3
 
 
 def test_default_placement_is_reachable_and_safe(cfg) -> None:

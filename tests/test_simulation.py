@@ -244,7 +244,7 @@ def test_mujoco_warning_becomes_an_error_status(rig) -> None:
 
     s, st = _start(rig, 1)
     start = st.rest.p_start_in_base
-    s.data.qvel[s.scene.ids.vertex_dof[5, 0]] = 1e30  # an exploded rod vertex
+    s.data.qvel[s.scene.ids.hinge_dof[5, 0]] = 1e30  # an exploded rod node
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(lambda msg: None)  # keep MuJoCo from writing MUJOCO_LOG.TXT into the cwd
     try:

@@ -93,17 +93,32 @@ class BranchConfig(Section):
         description="Young's modulus E [Pa]. Calibrated (README, rule (a)): from every start the goal region "
         "holds a pose loaded at least 5 N under the 40 N bound.",
     )
-    poisson_ratio: float = Field(0.3, gt=-1, lt=0.5, description="Poisson ratio (sets the twist stiffness).")
+    shear_modulus_pa: float = Field(
+        5.4e8,
+        gt=0,
+        description="Shear modulus G of the wood [Pa]: the branch's twist stiffness G J. Wood is far from "
+        "isotropic: G_LT / E_L is 0.062-0.097 for hardwoods (USDA Wood Handbook FPL-GTR-282, Table 5-1; "
+        "black cherry 0.097), against the 0.38 that E / 2(1 + nu) gives; 5.4e8 is 0.08 x 6.8 GPa.",
+    )
+    poisson_ratio: float = Field(
+        0.3,
+        gt=-1,
+        lt=0.5,
+        description="Poisson ratio [-]. Not used by the simulation since the twist stiffness comes from "
+        "shear_modulus_pa (an isotropic G = E / 2(1 + nu) would make wood 4-6x too stiff in torsion); "
+        "kept so that earlier configs load.",
+    )
     density_kg_m3: float = Field(700.0, gt=0, description="Wood density [kg/m^3].")
     damping: float = Field(
-        0.05, ge=0, description="Rod elastic damping (MuJoCo flex elasticity damping) [s]."
+        0.05, ge=0, description="Rod damping, Rayleigh: each hinge's damping is this times its stiffness [s]."
     )
     segments: int = Field(
-        60,
+        30,
         ge=4,
         le=200,
-        description="Number of rod edges between base and grasp point (60: the simulated tip force is within "
-        "8 % of the continuum model's at the goal's 94 % extension; 20 edges give 44 %).",
+        description="Number of rigid rod segments between base and grasp point (README, Simulation: 30 "
+        "segments hold the large-deflection elastica to about 1 mm at the tip and cost 0.6x the 60-edge "
+        "flex rod of before).",
     )
     rest_shape: Literal["start", "straight"] = Field(
         "start",
@@ -217,9 +232,10 @@ class PlannerConfig(Section):
         "servo's final tolerance cannot carry the grasp point out of the goal region.",
     )
     finish_at_goal_center: bool = Field(
-        True,
+        False,
         description="Append the goal centre to the path when the straight segment from the first node in the "
-        "goal region to it is feasible (the paper's code stops at the region's edge).",
+        "goal region to it is feasible. False (default): the path ends at its first node inside the region, "
+        "as the paper's code ends it.",
     )
     exit_grid_m: float = Field(
         0.02,
@@ -435,8 +451,25 @@ class CampaignConfig(Section):
         400.0,
         gt=0,
         le=86_400,
-        description="Trial time limit [s]: simulated motion plus planning compute time (the real robot "
-        "waited for its planner).",
+        description="Trial time limit [s]: simulated motion plus planning compute (the real robot waited "
+        "for its planner), the compute counted as planning_time_per_iteration_s per RRT* iteration so that "
+        "the same inputs give the same rows on any machine, busy or not.",
+    )
+    planning_time_per_iteration_s: float = Field(
+        2.5e-4,
+        ge=0,
+        le=1.0,
+        description="Planning compute that the time limit counts per RRT* iteration [s] (every search of a "
+        "plan, a given-up one included): the median CPU time per iteration of 60 first plans from the five "
+        "starts on the developers' machine (README, Trials). The wall time is recorded apart "
+        "(planning_time_s).",
+    )
+    stop_on_entry: bool = Field(
+        False,
+        description="Stop the arm the moment the grasp point enters the goal region and call that a "
+        "success (an earlier, wrong reading of the paper's rule). False, the paper's: every plan is followed "
+        "to its last waypoint, and the trial succeeds when the settled grasp point ends within R of the "
+        "goal, the branch held, within the time limit.",
     )
     settle_s: float = Field(0.3, ge=0, description="Settle time at the start before taring [s].")
     max_replans: int | None = Field(

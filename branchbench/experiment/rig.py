@@ -43,8 +43,8 @@ from branchbench.model.safety_map import (
 from branchbench.planning.planner import Planner
 from branchbench.planning.predictive import Predictor
 from branchbench.planning.task_field import TaskField
+from branchbench.sim.branch_rod import branch_geometry, rod_vertices_on_curve
 from branchbench.sim.ros_scene import SceneFrames
-from branchbench.sim.scene import branch_geometry, rod_vertices_on_curve
 from branchbench.sim.simulation import Simulation
 from branchbench.sim.viewer import Viewer
 

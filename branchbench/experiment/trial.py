@@ -1,15 +1,24 @@
 """One trial: settle at the start, plan, execute; for ``force-aware``, unload and replan on a force stop.
 
-The trial loop (paper IV-D, V-C): follow the plan with the pose servo. The trial succeeds as soon as the grasp
-point is within ``planner.goal_radius_m`` of the goal with the branch held (the paper's rule, about position
-only): the arm stops there. When the wrist force passes the bound (:class:`~branchbench.force_stop.ForceStop`)
+The trial loop (paper IV-D, V-C): follow the plan with the pose servo, to its last waypoint (the paper's
+code ends a path at its first node inside the goal region). The trial succeeds when the settled grasp point
+at the end is within ``planner.goal_radius_m`` of the goal, the branch held, within the time limit (the
+paper's rule: its goal offsets of 1.7-2.6 cm show that its robot followed the plan to the end);
+``campaign.stop_on_entry`` keeps an earlier reading, success the moment the region is entered. When the
+wrist force passes the bound (:class:`~branchbench.sim.force_stop.ForceStop`)
 the arm stops, **unloads** the branch by a short retreat along minus the measured force (at most
 ``sensing.unload_retreat_m``, until the force is ``sensing.unload_margin_n`` under the bound), and replans
 from there with the Eq. 8 penalty of every path that passed the bound. Only a new plan that is then followed
 counts as a replan.
 
 The time limit (``campaign.time_limit_s``, 400 s in the paper) counts simulated motion plus the planner's
-compute time, since the real robot waited for its planner; both are recorded separately.
+compute, since the real robot waited for its planner. The compute is counted as
+``campaign.planning_time_per_iteration_s`` per RRT* iteration, so that the same inputs give the same rows on
+any machine, busy or not; the planner's wall time is recorded apart (``planning_time_s``).
+
+A replan is a **route change** when its path leaves the remainder of the plan it replaces (from where that
+plan was stopped) by at least ``ROUTE_CHANGE_M`` outside the goal region: the paper's Eq. 8 penalty exists to
+produce those, rather than a new approach to the same force bound a centimetre away.
 
 A trial ends on ``success``, ``slip``, ``timeout``, ``no-plan``, ``stuck`` (the servo made no progress),
 ``missed`` (a plan ended outside the goal region), ``replan-limit`` (only with the optional
@@ -30,6 +39,7 @@ from branchbench.errors import BranchbenchError, NoPlanError
 from branchbench.experiment.task import StartTask, TaskGeometry
 from branchbench.experiment.trial_result import TrialResult
 from branchbench.experiment.trial_spec import TrialSpec, trial_streams
+from branchbench.geometry.polyline import distance_to_polyline, path_length_m, prefix_count
 from branchbench.io.log_writer import TrialLog
 from branchbench.io.topics import PLAN_TOPIC, event_failure, event_outcome, event_plan, event_replan
 from branchbench.model.grasp import flower_camera_angle_rad
@@ -44,6 +54,9 @@ from branchbench.sim.trace import BASE_FRAME
 
 #: A replan followed for less than this before the next stop is "short" (chatter) [m].
 SHORT_REPLAN_M = 0.01
+#: A replan whose path strays this far from the stopped plan's remainder (outside the goal region) changed
+#: the route [m] (issue 16).
+ROUTE_CHANGE_M = 0.05
 
 
 @dataclass
@@ -73,20 +86,10 @@ class _Totals:
 
     def path_length_m(self) -> float:
         """Length of the executed grasp-point path, from the start [m]."""
-        return _length(self.path())
+        return path_length_m(self.path())
 
     def min_goal_distance_m(self) -> float:
         return float(np.linalg.norm(self.path() - self.goal, axis=1).min())
-
-
-def _prefix_length(path: np.ndarray, length_m: float) -> int:
-    """How many waypoints of a path (n, 3) [m] cover its first ``length_m`` (at least 2, at most n)."""
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-    return min(len(path), max(2, int(np.searchsorted(s, length_m)) + 1))
-
-
-def _length(path: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
 
 
 @dataclass(frozen=True)
@@ -180,8 +183,9 @@ class _TrialRun:
         self.failed: list[np.ndarray] = []
         self.replan_moves: list[tuple[float, bool]] = []  # (travel [m], ended by a force stop)
         self.outcome, self.reason = "error", ""
-        self.replans = self.retreats = 0
-        self.planning_s = 0.0
+        self.replans = self.retreats = self.route_changes = 0
+        self.planning_s = 0.0  # planner wall time [s] (recorded, never decides anything)
+        self.counted_planning_s = 0.0  # planning compute the time limit counts [s] (module docstring)
         self.t0 = 0.0
         self.start_force = math.nan
         self.cpu0 = time.process_time()
@@ -233,27 +237,27 @@ class _TrialRun:
         return plan
 
     def _remaining_s(self) -> float:
-        """What the time limit leaves: it counts motion and planning compute time [s]."""
-        return self.cfg.campaign.time_limit_s - (self.sim.time_s - self.t0) - self.planning_s
+        """What the time limit leaves: it counts motion and the counted planning compute [s]."""
+        return self.cfg.campaign.time_limit_s - (self.sim.time_s - self.t0) - self.counted_planning_s
 
     def _follow(self, plan: Plan | _Waypoints) -> FollowResult:
         p, q = np.asarray(plan.p_grasp_in_base), np.asarray(plan.quat_xyzw)
         if self.provisional:  # follow only the learning stretch, then replan with what it taught
-            n = _prefix_length(p, self.cfg.predictive.learn_replan_m)
+            n = prefix_count(p, self.cfg.predictive.learn_replan_m)
             p, q = p[:n], q[:n]
         res = self.sim.follow(
             p,
             q,
             time_limit_s=max(self._remaining_s(), self.sim.dt_s),
             force_stop=self.force_stop if self.replanning else None,
-            goal_m=self.goal,
+            goal_m=self.goal if self.cfg.campaign.stop_on_entry else None,
             goal_radius_m=self.cfg.planner.goal_radius_m,
             log=self.log,
             record_qpos_hz=self.record_qpos_hz,
         )
         self._add(res)
         if self.replans and len(self.replan_moves) < self.replans:
-            self.replan_moves.append((_length(res.executed_path_in_base), res.status == "force"))
+            self.replan_moves.append((path_length_m(res.executed_path_in_base), res.status == "force"))
         return res
 
     def _add(self, res: FollowResult) -> None:
@@ -264,14 +268,17 @@ class _TrialRun:
 
     def _continues(self, res: FollowResult) -> bool:
         """Judge a follow: True when it ended on a force stop that the trial answers with a replan."""
-        if res.status == "goal":
+        if res.status == "goal":  # campaign.stop_on_entry: success on entering the region
             self.outcome, self.reason = "success", "grasp point in the goal region"
             return False
         if res.status == "done" and self.provisional:
             return True  # the learning stretch of a provisional plan: replan (_recover)
         if res.status == "done":
             d = float(np.linalg.norm(res.p_grasp_in_base - self.goal))
-            self.outcome, self.reason = "missed", f"plan ended {d:.3f} m from goal"
+            if d <= self.cfg.planner.goal_radius_m:
+                self.outcome, self.reason = "success", f"plan followed to its end, {d:.3f} m from the goal"
+            else:
+                self.outcome, self.reason = "missed", f"plan ended {d:.3f} m from goal"
             return False
         if res.status != "force":
             self.outcome, self.reason = self._failure(res)
@@ -308,8 +315,19 @@ class _TrialRun:
             self.outcome, self.reason = "timeout", f"trial time limit {self.cfg.campaign.time_limit_s} s"
             return None
         self.replans += 1
+        self.route_changes += self._changes_route(new, plan, res)
         self._log_plan(new, self.replans)
         return new
+
+    def _changes_route(self, new: Plan, old: Plan | _Waypoints, stopped: FollowResult) -> bool:
+        """Whether ``new`` leaves what was left of ``old`` when it stopped by ``ROUTE_CHANGE_M``, outside the
+        goal region (inside it, two plans may end anywhere within R of the goal)."""
+        left = np.vstack(
+            [stopped.p_grasp_in_base, np.asarray(old.p_grasp_in_base)[stopped.waypoints_reached :]]
+        )
+        p = np.asarray(new.p_grasp_in_base)
+        outside = p[np.linalg.norm(p - self.goal, axis=1) > self.cfg.planner.goal_radius_m]
+        return bool(len(outside)) and float(distance_to_polyline(outside, left).max()) >= ROUTE_CHANGE_M
 
     def _unload(self, res: FollowResult) -> FollowResult:
         """Retreat in steps of ``unload_step_m`` along minus the measured force, orientation held, until the
@@ -347,30 +365,42 @@ class _TrialRun:
         return last
 
     def _plan(self, p: np.ndarray, quat_xyzw: np.ndarray, *, replan: bool) -> Plan:
+        """Plan (or replan) from a grasp pose; its wall time is recorded, its iterations counted."""
+        t0 = time.perf_counter()
+        try:
+            plan, iterations = self._search(p, quat_xyzw, replan=replan)
+        except NoPlanError as err:
+            self._count(err.iterations)
+            raise
+        finally:
+            self.planning_s += time.perf_counter() - t0
+        self._count(iterations)
+        return plan
+
+    def _count(self, iterations: int) -> None:
+        self.counted_planning_s += iterations * self.cfg.campaign.planning_time_per_iteration_s
+
+    def _search(self, p: np.ndarray, quat_xyzw: np.ndarray, *, replan: bool) -> tuple[Plan, int]:
+        """The variant's plan, and the RRT* iterations it cost (every search, a given-up one included)."""
         quat_goal = self.start_task.quat_goal_xyzw
         if self.predictor is not None:
-            t0 = time.perf_counter()  # the whole call: its maps, a search given up at the upper bound
-            try:
-                pp = self.predictor.plan(
-                    self.planner,
-                    p,
-                    quat_xyzw,
-                    self.plan_rng,
-                    quat_goal_xyzw=quat_goal,
-                    failed_paths=self.failed if replan else (),
-                )
-            finally:
-                self.planning_s += time.perf_counter() - t0
+            pp = self.predictor.plan(
+                self.planner,
+                p,
+                quat_xyzw,
+                self.plan_rng,
+                quat_goal_xyzw=quat_goal,
+                failed_paths=self.failed if replan else (),
+            )
             self.provisional = pp.provisional
-            return pp.plan
+            return pp.plan, pp.search_iterations
         if replan:
             plan = self.planner.replan(
                 _State(p, quat_xyzw), self.failed, self.plan_rng, quat_goal_xyzw=quat_goal
             )
         else:
             plan = self.planner.plan(p, quat_xyzw, self.plan_rng, quat_goal_xyzw=quat_goal)
-        self.planning_s += plan.wall_time_s
-        return plan
+        return plan, plan.iterations
 
     def _log_plan(self, plan: Plan | _Waypoints, k: int) -> None:
         if self.log is None:
@@ -395,6 +425,28 @@ class _TrialRun:
             return math.nan
         return math.degrees(flower_camera_angle_rad(p_flower, n_flower, task.camera_in_base_m))
 
+    def _final_level_n(self) -> float:
+        """The load the bound tests at the end, over the last 0.1 s of readings [N] (NaN: none)."""
+        last = self._last_readings()
+        return self.force_stop.level(last[:, :3].mean(axis=0)) if len(last) else math.nan
+
+    def _final_torque(self, *, norm: bool) -> float:
+        """|torque| at the end, or its part about the branch's axis (tool0 x: twist), over the last 0.1 s of
+        readings [N m] (NaN: none)."""
+        last = self._last_readings()
+        if not len(last):
+            return math.nan
+        t = last[:, 3:].mean(axis=0)
+        return float(np.linalg.norm(t)) if norm else float(abs(t[0]))
+
+    def _last_readings(self) -> np.ndarray:
+        """The wrench readings (k, 6) of the last 0.1 s of the trial's last follow [N, N m]."""
+        for res in reversed(self.follows):
+            if len(res.force_t_s):
+                keep = res.force_t_s >= res.force_t_s[-1] - 0.1 + 1e-9
+                return np.hstack([res.force_n[keep], res.torque_nm[keep]])
+        return np.zeros((0, 6))
+
     def _result(self, start: np.ndarray) -> TrialResult:
         t = self.totals
         p_end = self.sim.p_grasp_in_base
@@ -415,11 +467,12 @@ class _TrialRun:
             min_goal_distance_m=t.min_goal_distance_m(),
             euclidean_distance_m=float(np.linalg.norm(start - self.goal)),
             path_length_m=t.path_length_m(),
-            trial_time_s=float(motion + self.planning_s),
+            trial_time_s=float(motion + self.counted_planning_s),
             motion_time_s=float(motion),
             planning_time_s=self.planning_s,
             compute_time_s=time.process_time() - self.cpu0,
             replans=self.replans,
+            route_changes=self.route_changes,
             short_replans=sum(m < SHORT_REPLAN_M and stopped for m, stopped in self.replan_moves),
             median_replan_move_m=float(np.median(moves)) if moves else math.nan,
             retreats=self.retreats,
@@ -428,6 +481,9 @@ class _TrialRun:
             peak_fz_n=float(t.peak[2]),
             peak_force_norm_n=float(t.peak_norm),
             peak_torque_norm_nm=float(t.peak_torque),
+            final_force_level_n=self._final_level_n(),
+            final_torque_norm_nm=self._final_torque(norm=True),
+            final_twist_torque_nm=self._final_torque(norm=False),
             time_above_threshold_s=float(t.above_s),
             start_grasp_force_n=float(self.start_force),
             flower_camera_angle_deg=self._flower_angle_deg(),

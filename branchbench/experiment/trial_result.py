@@ -32,11 +32,12 @@ class TrialResult:
     min_goal_distance_m: float  # closest approach of the grasp point to the goal [m]
     euclidean_distance_m: float  # |start - goal| [m]
     path_length_m: float  # executed grasp-point path [m]
-    trial_time_s: float  # motion + planning: the time the 400 s limit counts (the paper's planning time)
+    trial_time_s: float  # motion + counted planning compute: what the 400 s limit counts [s]
     motion_time_s: float  # simulated time from the settled start to the end [s]
-    planning_time_s: float  # planner wall time, all plans [s]
+    planning_time_s: float  # planner wall time, all plans [s] (a measurement: decides nothing)
     compute_time_s: float  # CPU time of planning and control [s]
     replans: int  # new plans that were followed after a force stop
+    route_changes: int  # replans whose path left the stopped plan's remainder by >= 5 cm
     short_replans: int  # replans followed for less than SHORT_REPLAN_M before the next force stop
     median_replan_move_m: float  # median grasp-point travel of a replan before its stop or the end [m]
     retreats: int  # unloading retreats after force stops
@@ -45,6 +46,9 @@ class TrialResult:
     peak_fz_n: float
     peak_force_norm_n: float
     peak_torque_norm_nm: float
+    final_force_level_n: float  # the load the bound tests at the end (per axis or norm) [N]
+    final_torque_norm_nm: float  # |wrist torque| at the end [N m]
+    final_twist_torque_nm: float  # wrist torque about the branch's axis (tool0 x) at the end [N m]
     time_above_threshold_s: float
     start_grasp_force_n: float  # true grasp force after the start settle (the preload) [N]
     flower_camera_angle_deg: float  # flower facing vs line of sight to the camera, at the end [deg]
@@ -82,6 +86,7 @@ def unstarted_result(cfg: ExperimentConfig, spec: TrialSpec, outcome: str, reaso
         planning_time_s=0.0,
         compute_time_s=0.0,
         replans=0,
+        route_changes=0,
         short_replans=0,
         median_replan_move_m=nan,
         retreats=0,
@@ -90,6 +95,9 @@ def unstarted_result(cfg: ExperimentConfig, spec: TrialSpec, outcome: str, reaso
         peak_fz_n=0.0,
         peak_force_norm_n=0.0,
         peak_torque_norm_nm=0.0,
+        final_force_level_n=nan,
+        final_torque_norm_nm=nan,
+        final_twist_torque_nm=nan,
         time_above_threshold_s=0.0,
         start_grasp_force_n=nan,
         flower_camera_angle_deg=nan,

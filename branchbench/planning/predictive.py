@@ -34,6 +34,7 @@ observation, and the plans it makes); the orientation policy and the prediction 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -89,6 +90,7 @@ class PredictivePlan:
     limit_n: float  # the limit its nodes and edges keep [N] (bound minus margin, or less margin at the goal)
     provisional: bool  # planned with the estimate's mean: replan after learn_replan_m
     predicted_peak_n: float  # the largest predicted level along its waypoints [N]
+    search_iterations: int = 0  # RRT* iterations of every search this plan cost (a given-up one included)
 
 
 class Predictor:
@@ -188,21 +190,28 @@ class Predictor:
         ucb, mean = self.estimate.upper_n_m2(p.ucb_sigmas), self.estimate.mean_n_m2
         coarse = self._coarse(planner)
         limit = self.limit_at(planner, ucb)
+        spent = 0  # iterations of a search given up at the upper bound
         if coarse.no_way(p_start, ucb, limit) is None:
             try:
                 args = (planner, ucb, limit, p_start, q_start, rng, quat_goal_xyzw, failed_paths, False)
                 return self._plan_at(*args, max_iterations=p.ucb_max_iterations)
-            except NoPlanError:
-                pass  # a narrow way at the upper bound: plan with the mean instead
+            except NoPlanError as err:
+                spent = err.iterations  # a narrow way at the upper bound: plan with the mean instead
         limit = self.limit_at(planner, mean)
         why = coarse.no_way(p_start, mean, limit)
         if why is not None:
-            raise NoPlanError(f"no plan (predictive): {why} (EI {mean:.2f} N m^2, its estimate)")
+            raise NoPlanError(
+                f"no plan (predictive): {why} (EI {mean:.2f} N m^2, its estimate)", iterations=spent
+            )
         # Planned with less than the upper bound: provisional, once, until the wrist has taught EI.
         provisional = not self.learned
         self.learned = True
         args = (planner, mean, limit, p_start, q_start, rng, quat_goal_xyzw, failed_paths, provisional)
-        return self._plan_at(*args)
+        try:
+            pp = self._plan_at(*args)
+        except NoPlanError as err:
+            raise NoPlanError(str(err), iterations=spent + err.iterations) from None
+        return dataclasses.replace(pp, search_iterations=pp.search_iterations + spent)
 
     def _plan_at(
         self,
@@ -232,7 +241,7 @@ class Predictor:
         else:
             plan = planner.plan(p_start, q_start, rng, **kwargs)  # type: ignore[arg-type]
         peak = float(np.nanmax(force_set.levels_n(np.asarray(plan.p_grasp_in_base))))
-        return PredictivePlan(plan, ei, limit_n, provisional, peak)
+        return PredictivePlan(plan, ei, limit_n, provisional, peak, plan.iterations)
 
     def least_loaded_goal_point(self, planner: Planner, force_set: PredictedForceSet) -> np.ndarray:
         """The point of the goal region (within the search's margin of its edge) predicted least loaded."""

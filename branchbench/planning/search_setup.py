@@ -118,6 +118,7 @@ class SearchSetup:
             why = "iterations" if it >= max_it else f"iterations ({cfg.max_time_s} s budget)"
             raise NoPlanError(
                 f"no plan ({self.variant}): the goal region (R = {cfg.goal_radius_m} m) was not reached in "
-                f"{it} {why}; tree of {s.nodes.shape[0]} nodes"
+                f"{it} {why}; tree of {s.nodes.shape[0]} nodes",
+                iterations=it,
             )
         return s

@@ -9,7 +9,7 @@ import numpy as np
 from branchbench.geometry.orientation import quat_xyzw_to_matrix, rotation_between, unit
 
 if TYPE_CHECKING:
-    from branchbench.sim.scene import BranchGeometry
+    from branchbench.sim.branch_rod import BranchGeometry
 
 
 def flower_on_rod(

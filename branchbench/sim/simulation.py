@@ -24,11 +24,18 @@ import numpy as np
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.errors import SimulationError, SolverError
 from branchbench.geometry.orientation import matrix_to_quat_xyzw, quat_xyzw_to_matrix
+from branchbench.geometry.polyline import distance_to_polyline
+from branchbench.sim.branch_rod import (
+    hinge_angles_on_curve,
+    node_positions,
+    rod_vertices_on_curve,
+    segment_frames,
+)
 from branchbench.sim.follow import FollowRun
 from branchbench.sim.force_stop import ForceStop
 from branchbench.sim.kinematics import Kinematics
 from branchbench.sim.results import FollowResult, StartState
-from branchbench.sim.scene import Scene, build_scene, check_warnings, rod_vertices_on_curve
+from branchbench.sim.scene import Scene, build_scene, check_warnings, compiled_vertices
 from branchbench.sim.sensing import ForceSensor
 from branchbench.sim.servo import PoseServo
 from branchbench.sim.viewer import Viewer
@@ -38,13 +45,11 @@ if TYPE_CHECKING:
     from branchbench.model.branch_model import BranchModel
 
 
-def _distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
-    """Distance of each point (n, 3) to the polyline (K, 3), segments included [m]."""
-    a, b = polyline[:-1], polyline[1:]  # (K-1, 3)
-    ab = b - a
-    t = np.einsum("nkj,kj->nk", points[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(axis=1), 1e-18)
-    foot = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]  # (n, K-1, 3)
-    return np.linalg.norm(points[:, None, :] - foot, axis=2).min(axis=1)
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    """MuJoCo's quaternion (w, x, y, z) of a rotation matrix (3, 3)."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).reshape(9))
+    return q
 
 
 class Simulation:
@@ -77,10 +82,7 @@ class Simulation:
         self._grasp_eqs: tuple[int, ...] = ()
         self._grasp_rows: tuple[int, int] | None = None  # (first efc row of the grasp, ne) cache
         self._q_seed = np.array(cfg.scene.ik_seed_q_rad)
-        self._vertex_body_pos0 = np.zeros((scene.geometry.n_vertices, 3))
-        for i in range(2, scene.geometry.n_vertices):
-            self._vertex_body_pos0[i] = self.model.body_pos[ids.vertex_body[i]]
-        self._free = np.arange(2, scene.geometry.n_vertices)
+        self._compiled_frames = segment_frames(compiled_vertices(scene))  # the chain's stress-free frames
         self._started = False
         self._last_sample_t: float | None = None  # time of the last sensor sample of the previous follow()
         self.viewer: Viewer | None = None
@@ -101,8 +103,8 @@ class Simulation:
         """Build the scene and the controllers once. ``rng`` drives the sensor noise.
 
         ``rest_vertices_in_base`` (n_vertices, 3) [m] is the branch's stress-free shape (one simulation per
-        start when ``branch.rest_shape = "start"``, see :func:`branchbench.sim.scene.rod_vertices_on_curve`);
-        None compiles the straight branch.
+        start when ``branch.rest_shape = "start"``, see
+        :func:`branchbench.sim.branch_rod.rod_vertices_on_curve`); None compiles the straight branch.
         """
         return cls(cfg, build_scene(cfg, rest_vertices_in_base), rng)
 
@@ -135,8 +137,9 @@ class Simulation:
 
     @property
     def rod_vertices_in_base(self) -> np.ndarray:
-        """All rod vertices (n_vertices, 3) [m]."""
-        return self.data.flexvert_xpos.copy()
+        """All rod nodes (n_vertices, 3) [m], base to free tip."""
+        ids = self.scene.ids
+        return node_positions(self.data, ids.segment_body, ids.tip_site)
 
     def tool_target(
         self, p_grasp_in_base: np.ndarray, quat_xyzw: np.ndarray
@@ -149,24 +152,28 @@ class Simulation:
 
     # ------------------------------------------------------------------ grasp
     def _set_grasp(self, on: bool) -> None:
+        """Close the gripper on the branch where it is now, or open it (a slip).
+
+        Closing puts the branch's grasp site on the gripper's grasp frame (in the segment's own frame), so
+        that the constraint holds the branch as it was grasped: a weld (clamped: force, bending moment and
+        twist) or a connect (ball: force only).
+        """
         ids = self.scene.ids
         m, d = self.model, self.data
+        weld, connect = ids.grasp_eq
         if on:
-            eqs = ids.grasp_eq[:1] if self.cfg.branch.grasp == "ball" else ids.grasp_eq
-            if self.cfg.branch.grasp == "clamped":
-                # Put the auxiliary gripper sites where the neighbouring vertices are now (gripper frame).
-                b = ids.gripper_body
-                R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
-                for site, eq in zip(ids.grasp_aux_sites, ids.grasp_eq[1:], strict=True):
-                    v_site = m.eq_obj2id[eq]
-                    m.site_pos[site] = R.T @ (d.site_xpos[v_site] - p)
-            for eq in eqs:
-                d.eq_active[eq] = 1
-            self._grasp_eqs = tuple(int(e) for e in eqs)
+            site = ids.rod_grasp_site
+            body = m.site_bodyid[site]
+            R_b, p_b = d.xmat[body].reshape(3, 3), d.xpos[body]
+            R_g = d.site_xmat[ids.grasp_site].reshape(3, 3)
+            m.site_pos[site] = R_b.T @ (d.site_xpos[ids.grasp_site] - p_b)
+            m.site_quat[site] = _wxyz(R_b.T @ R_g)
+            eq = weld if self.cfg.branch.grasp == "clamped" else connect
+            d.eq_active[eq] = 1
+            self._grasp_eqs = (int(eq),)
             self._grasp_rows = None
         else:
-            for eq in ids.grasp_eq:
-                d.eq_active[eq] = 0
+            d.eq_active[weld] = d.eq_active[connect] = 0
             self._grasp_eqs = ()
         self._grasp_on = on
 
@@ -175,7 +182,7 @@ class Simulation:
         self._set_grasp(False)
 
     def grasp_force_true_n(self) -> float:
-        """Magnitude of the total grasp constraint force (ball: one connect; clamped: sum of three) [N]."""
+        """Magnitude of the grasp constraint's force (the translational part of the weld or connect) [N]."""
         if not self._grasp_eqs:
             return 0.0
         d = self.data
@@ -185,10 +192,8 @@ class Simulation:
             start = int(np.flatnonzero(d.efc_id[:ne] == self._grasp_eqs[0])[0])
             self._grasp_rows = (start, ne)
         start = self._grasp_rows[0]
-        f = d.efc_force[start : start + 3 * len(self._grasp_eqs)]
-        if len(self._grasp_eqs) == 1:
-            return math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-        return float(np.linalg.norm(f.reshape(-1, 3).sum(axis=0)))
+        f = d.efc_force[start : start + 3]
+        return math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
 
     def _raw_wrench(self) -> np.ndarray:
         """MuJoCo's force and torque at the sensor site (6,), sensor frame."""
@@ -232,9 +237,8 @@ class Simulation:
                 )
             return model_pts, zone  # qpos0 is the compiled (rest) shape
         verts = rod_vertices_on_curve(model_pts, self.scene.geometry, self.cfg.branch.grasp_arc_length_m)
-        ids = self.scene.ids
-        for i in self._free:
-            self.data.qpos[ids.vertex_qpos[i]] = verts[i] - self._vertex_body_pos0[i]
+        angles = hinge_angles_on_curve(self._compiled_frames, verts)
+        self.data.qpos[self.scene.ids.hinge_qpos] = angles
         return model_pts, zone
 
     def reset_to_start(
@@ -273,7 +277,7 @@ class Simulation:
         self.sensor.tare(self._raw_wrench(), R_s)
         self._started = True
         self._last_sample_t = None
-        rod = d.flexvert_xpos.copy()
+        rod = self.rod_vertices_in_base
         g = self.scene.geometry.grasp_vertex
         return StartState(
             t_s=float(d.time),
@@ -282,7 +286,7 @@ class Simulation:
             quat_xyzw=self.tool_pose[1],
             rod_vertices_in_base=rod,
             model_points_in_base=model_pts,
-            shape_error_m=float(_distance_to_polyline(rod[: g + 1], model_pts).max()),
+            shape_error_m=float(distance_to_polyline(rod[: g + 1], model_pts).max()),
             grasp_force_true_n=self.grasp_force_true_n(),
             zone=zone,
         )

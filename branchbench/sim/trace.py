@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from branchbench.sim.branch_rod import node_positions
 from branchbench.sim.scene import SceneIds
 from branchbench.sim.viewer import Viewer
 
@@ -56,7 +57,7 @@ class Recorder:
         self.qd[i] = d.qvel[ids.arm_dof]
         self.effort[i] = d.actuator_force[ids.arm_actuators]
         if self.rod.shape[1]:
-            self.rod[i] = d.flexvert_xpos
+            self.rod[i] = node_positions(d, ids.segment_body, ids.tip_site)
         self.n += 1
 
 

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from branchbench.sim.scene import BranchGeometry
+from branchbench.sim.branch_rod import BranchGeometry
 
 if TYPE_CHECKING:
     from branchbench.sim.ros_scene import SceneFrames
