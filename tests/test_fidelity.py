@@ -70,9 +70,9 @@ def test_out_and_back_returns_to_rest(rig: TrialRig) -> None:
     quats[7:] = slerp_along_path(path[7:], quats[7], q0)
     res = sim.follow(path, quats, time_limit_s=60.0)
     assert res.status == "done", res.reason
-    assert np.abs(res.force_n).max() > 5.0  # it was loaded on the way
     # Back at rest: the residual is the servo's final tolerance (2 mm, 0.01 rad) times the branch's
-    # stiffness there, plus the rod's weight: 2 N (issue 8).
+    # stiffness there, plus the rod's weight: 2 N (issue 8). On the way it was loaded at least twice that.
+    assert np.abs(res.force_n).max() > 2 * 2.0
     assert np.linalg.norm(_untared(sim)) < 2.0
 
 

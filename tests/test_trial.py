@@ -53,9 +53,13 @@ def test_force_aware_trial_replans_and_logs_every_plan(
     assert result.retreats >= 1
     assert 0 <= result.short_replans <= result.replans
     assert result.median_replan_move_m >= 0.0
-    # No failure may end inside the goal region: success is declared on arrival (the paper's rule).
-    if result.outcome != "success":
-        assert result.min_goal_distance_m > low_bound_cfg.planner.goal_radius_m
+    # A trial that ends with the branch held, within R of the goal, in time, is a success (the paper's rule:
+    # the plan followed to its end); a miss ends outside R.
+    R = low_bound_cfg.planner.goal_radius_m
+    if result.outcome == "missed":
+        assert result.goal_offset_m > R
+    if not result.slip and result.outcome in ("success", "missed"):
+        assert result.success == (result.goal_offset_m <= R)
     assert SHORT_REPLAN_M == 0.01
     rec = read_log(tmp_path / "t.mcap")
     assert len(rec.paths) == result.replans + 1  # the first plan and every replan on /plan
@@ -147,3 +151,66 @@ def test_trial_logs_replay_in_ros_tools(low_bound_cfg: ExperimentConfig, tmp_pat
         assert counts["/tf"] == n and counts["/joint_states"] == n
         # Markers at 20 Hz over the trial's motion, in each trial (the rate starts over with each log).
         assert abs(counts["/branch/markers"] - 20 * result.motion_time_s) <= 3
+
+
+def _through_the_goal(cfg: ExperimentConfig, beyond_m: float) -> tuple[np.ndarray, np.ndarray, TrialRig]:
+    """Waypoints from start 1 straight through the goal centre and ``beyond_m`` past it, orientation held."""
+    rig = TrialRig(cfg, variant_names=("informed",))
+    st = rig.task.start(1)
+    p0, goal = st.rest.p_start_in_base, np.array(cfg.campaign.goal_m)
+    u = (goal - p0) / np.linalg.norm(goal - p0)
+    end = goal + beyond_m * u
+    n = int(np.linalg.norm(end - p0) / 0.02) + 1
+    return np.linspace(p0, end, n), np.tile(st.rest.quat_start_xyzw, (n, 1)), rig
+
+
+@pytest.mark.parametrize("stop_on_entry", [False, True])
+def test_success_is_judged_where_the_plan_ends(low_bound_cfg: ExperimentConfig, stop_on_entry: bool) -> None:
+    """A plan through the goal region that ends 4 cm beyond its edge: by the paper's rule (followed to the
+    end) a miss, with the closest approach inside R; by the earlier stop-on-entry reading a success at
+    the region's edge (issue 16)."""
+    cfg = with_overrides(
+        low_bound_cfg,
+        {
+            "sensing.threshold_n": 500.0,
+            "branch.slip_force_n": 1000.0,
+            "campaign.stop_on_entry": stop_on_entry,
+        },
+    )
+    R = cfg.planner.goal_radius_m
+    p, q, rig = _through_the_goal(cfg, R + 0.04)
+    st = rig.task.start(1)
+    spec = TrialSpec("informed", 1, 1, trial_seed(cfg.campaign.seed, 1, 1))
+    result, _ = run_trial_detailed(
+        cfg, spec, rig.simulation(st), rig.kit(st).planners["informed"], rig.task, first_waypoints=(p, q)
+    )
+    if stop_on_entry:
+        assert result.outcome == "success" and R - 0.005 <= result.goal_offset_m <= R
+    else:
+        assert result.min_goal_distance_m < R / 2  # it went through the region
+        # the servo ends within its 2 mm final tolerance of the last waypoint, 4 cm outside R
+        assert result.outcome == "missed" and result.goal_offset_m == pytest.approx(R + 0.04, abs=0.003)
+
+
+def test_a_plan_ends_at_its_first_node_in_the_goal_region(low_bound_cfg: ExperimentConfig) -> None:
+    """planner.finish_at_goal_center = false (the paper's code): the path's last waypoint is the first tree
+    node inside R - goal_margin of the goal; every earlier waypoint is outside it."""
+    rig = TrialRig(low_bound_cfg, variant_names=("informed",))
+    st = rig.task.start(1)
+    assert not low_bound_cfg.planner.finish_at_goal_center
+    plan = (
+        rig.kit(st)
+        .planners["informed"]
+        .plan(
+            st.rest.p_start_in_base,
+            st.rest.quat_start_xyzw,
+            np.random.default_rng(3),
+            quat_goal_xyzw=st.quat_goal_xyzw,
+        )
+    )
+    pc = low_bound_cfg.planner
+    d = np.linalg.norm(np.asarray(plan.path_nodes_in_base) - np.array(low_bound_cfg.campaign.goal_m), axis=1)
+    assert (
+        d[-1] <= pc.goal_radius_m - pc.goal_margin_m and (d[:-1] > pc.goal_radius_m - pc.goal_margin_m).all()
+    )
+    assert np.allclose(plan.p_grasp_in_base[-1], plan.path_nodes_in_base[-1])

@@ -12,17 +12,17 @@ from pydantic import (
 
 from branchbench.config.section_base import Section
 from branchbench.config.sections import (
-    BranchConfig,
     CampaignConfig,
     ModelConfig,
+    PerceptionConfig,
     PlannerConfig,
     PredictiveConfig,
     SafetyMapConfig,
-    SceneConfig,
     SensingConfig,
     ServoConfig,
     TaskConfig,
 )
+from branchbench.config.world import BranchConfig, SceneConfig
 
 
 class ExperimentConfig(Section):
@@ -36,6 +36,7 @@ class ExperimentConfig(Section):
     servo: ServoConfig = ServoConfig()
     sensing: SensingConfig = SensingConfig()
     predictive: PredictiveConfig = PredictiveConfig()
+    perception: PerceptionConfig = PerceptionConfig()
     task: TaskConfig = TaskConfig()
     campaign: CampaignConfig = CampaignConfig()
 

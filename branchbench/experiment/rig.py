@@ -26,7 +26,7 @@ import numpy as np
 from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.errors import BranchbenchError, NoPlanError
-from branchbench.experiment.task import StartTask, TaskGeometry, build_task, start_task_at
+from branchbench.experiment.task import StartTask, TaskGeometry, build_task, config_at, start_task_at
 from branchbench.experiment.trial import run_trial
 from branchbench.experiment.trial_result import TrialResult, unstarted_result
 from branchbench.experiment.trial_spec import TrialSpec, jittered_config, trial_streams
@@ -225,9 +225,9 @@ class TrialRig:
         """What the trials from a start share (built on the start's first trial, then reused)."""
         key = tuple(np.round(start_task.rest.p_start_in_base, 9))
         if key not in self._kits:
-            self._kits[key] = build_start_kit(
-                self.cfg, self.model, start_task, self.variant_names, self._straight_map()
-            )
+            cfg = config_at(self.cfg, start_task)
+            shared = self._straight_map() if cfg is self.cfg else None  # another base: its own lookup
+            self._kits[key] = build_start_kit(cfg, self.model, start_task, self.variant_names, shared)
         return self._kits[key]
 
     def _straight_map(self) -> SafetyMap | None:
@@ -244,12 +244,9 @@ class TrialRig:
 
     def simulation(self, start_task: StartTask, cfg: ExperimentConfig | None = None) -> Simulation:
         """A compiled simulation of the branch of a start (``cfg``: a jittered copy of the rig's config)."""
-        tcfg = cfg or self.cfg
-        where = (
-            tuple(np.round(start_task.rest.p_start_in_base, 9))
-            if self.cfg.branch.rest_shape == "start"
-            else ()
-        )
+        tcfg = config_at(cfg or self.cfg, start_task)
+        own = self.cfg.branch.rest_shape == "start" or tcfg.scene != self.cfg.scene
+        where = tuple(np.round(start_task.rest.p_start_in_base, 9)) if own else ()
         key = (where, tcfg.branch.youngs_modulus_pa)
         if key not in self._sims:
             if len(self._sims) >= _MAX_SIMULATIONS:
@@ -265,7 +262,7 @@ class TrialRig:
         goal = np.array(self.cfg.campaign.goal_m)
         camera = self.task.camera_in_base_m
         frames = SceneFrames.from_config(
-            self.cfg, sim.kin, camera_in_base_m=camera, camera_direction_in_base=goal - camera
+            sim.cfg, sim.kin, camera_in_base_m=camera, camera_direction_in_base=goal - camera
         )
         return Viewer(
             frames,
@@ -284,8 +281,8 @@ class TrialRig:
                 self.cfg, spec, outcome, reason + ("" if outcome == "no-plan" else str(self.task_error))
             )
         branch_rng, _, _ = trial_streams(spec)
-        tcfg = jittered_config(self.cfg, branch_rng)
         start_task = self.task.start(spec.start)
+        tcfg = jittered_config(config_at(self.cfg, start_task), branch_rng)
         kit = self.kit(start_task)
         sim = self.simulation(start_task, tcfg)
         predictor = kit.predictor(self.cfg) if variants.get(spec.variant).predicts_force else None

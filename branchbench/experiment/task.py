@@ -58,6 +58,7 @@ class RestBranch:
 
     start: int  # 1-based start index
     p_start_in_base: np.ndarray  # (3,) grasp point [m]
+    base_in_base_m: np.ndarray  # (3,) the branch's clamped base at this start [m] (its pot)
     rest_coeffs: np.ndarray  # reduced model coefficients in sigma = s/L (BranchModel.reduced) [rad]
     points_in_base: np.ndarray  # (K, 3) the shape, base to grasp point [m]
     tangent_in_base: np.ndarray  # (3,) unit tangent at the grasp point
@@ -106,25 +107,59 @@ class TaskGeometry:
 
 
 def rest_branch(
-    model: BranchModel, cfg: ExperimentConfig, start: int, p_start_in_base: np.ndarray
+    model: BranchModel,
+    cfg: ExperimentConfig,
+    start: int,
+    p_start_in_base: np.ndarray,
+    base_in_base_m: np.ndarray | None = None,
 ) -> RestBranch:
-    """The natural branch of a start: the paper model's (straight-rest, free-tip) shape there.
+    """The natural branch of a start: the paper model's (straight-rest, free-tip) shape there, with its base
+    at ``base_in_base_m`` (default ``scene.branch_base_in_base_m``).
 
     Raises:
         SolverError: the model has no shape for that grasp point.
     """
-    base = np.asarray(cfg.scene.branch_base_in_base_m, dtype=float)
+    base = np.asarray(
+        cfg.scene.branch_base_in_base_m if base_in_base_m is None else base_in_base_m, dtype=float
+    )
     p = np.asarray(p_start_in_base, dtype=float)
-    shape = _solve_at(model, cfg, p, rest=None)
+    shape = _solve_at(model, cfg, p, rest=None, base=base)
     tangent = tangent_of_shape(model, shape, p, base)
     return RestBranch(
         start=start,
         p_start_in_base=p,
+        base_in_base_m=base,
         rest_coeffs=model.reduced(shape.coeffs),
         points_in_base=_lift(np.asarray(shape.points), p, base),
         tangent_in_base=tangent,
         quat_start_xyzw=matrix_to_quat_xyzw(grasp_rotation(tangent, p)),
     )
+
+
+def moved_branch(rest: RestBranch, start: int, p_start_in_base: np.ndarray) -> RestBranch:
+    """``rest``'s branch with its pot moved so that the branch is at rest with its grasp point at
+    ``p_start_in_base`` (``branch.placement = "moved-pot"``): the same shape, translated."""
+    p = np.asarray(p_start_in_base, dtype=float)
+    shift = p - rest.p_start_in_base
+    return RestBranch(
+        start=start,
+        p_start_in_base=p,
+        base_in_base_m=rest.base_in_base_m + shift,
+        rest_coeffs=rest.rest_coeffs,
+        points_in_base=rest.points_in_base + shift,
+        tangent_in_base=rest.tangent_in_base,
+        quat_start_xyzw=matrix_to_quat_xyzw(grasp_rotation(rest.tangent_in_base, p)),
+    )
+
+
+def start_branches(model: BranchModel, cfg: ExperimentConfig) -> list[RestBranch]:
+    """The branch at every campaign start: its own natural branch (``per-start``), or start 1's branch with
+    its pot moved under each start (``moved-pot``)."""
+    starts = [np.asarray(p, dtype=float) for p in cfg.campaign.starts_m]
+    first = rest_branch(model, cfg, 1, starts[0])
+    if cfg.branch.placement == "moved-pot":
+        return [first] + [moved_branch(first, i + 1, p) for i, p in enumerate(starts) if i > 0]
+    return [first] + [rest_branch(model, cfg, i + 1, p) for i, p in enumerate(starts) if i > 0]
 
 
 def natural_rotation(
@@ -134,9 +169,9 @@ def natural_rotation(
 
     ``rest`` None is the straight branch (the paper's model).
     """
-    base = np.asarray(cfg.scene.branch_base_in_base_m, dtype=float)
+    base = np.asarray(cfg.scene.branch_base_in_base_m if rest is None else rest.base_in_base_m, dtype=float)
     p = np.asarray(p_grasp_in_base, dtype=float)
-    shape = _solve_at(model, cfg, p, rest=None if rest is None else rest.rest_coeffs)
+    shape = _solve_at(model, cfg, p, rest=None if rest is None else rest.rest_coeffs, base=base)
     return grasp_rotation(tangent_of_shape(model, shape, p, base), p)
 
 
@@ -177,19 +212,31 @@ def build_task(cfg: ExperimentConfig, model: BranchModel | None = None) -> TaskG
     model = model or BranchModel(cfg.model)
     t = cfg.task
     goal = np.asarray(cfg.campaign.goal_m, dtype=float)
-    _check_goal_in_reach(cfg, goal)
     n_tool = unit(np.asarray(t.flower_normal_in_tool, dtype=float))
-    rests = [rest_branch(model, cfg, i + 1, np.asarray(p)) for i, p in enumerate(cfg.campaign.starts_m)]
+    rests = start_branches(model, cfg)
+    for r in rests:
+        _check_goal_in_reach(cfg, goal, r.base_in_base_m)
     R_nat = [_natural_goal_rotation(model, cfg, r) for r in rests]
     if t.camera_m is not None:
         camera = np.asarray(t.camera_m, dtype=float)
     else:
         flowers = np.array([flower_in_base(R, goal, t.flower_arc_m) for R in R_nat])
         normals = np.array([R @ n_tool for R in R_nat])
-        camera = flowers.mean(axis=0) + t.camera_distance_m * unit(normals.mean(axis=0))
+        facing = _about_vertical(math.radians(t.flower_turn_deg)) @ unit(normals.mean(axis=0))
+        camera = flowers.mean(axis=0) + t.camera_distance_m * facing
     geometry = TaskGeometry((), camera, t.camera_m is None, t.flower_arc_m, n_tool)
     starts = tuple(_start_task(cfg, geometry, r, R) for r, R in zip(rests, R_nat, strict=True))
     return TaskGeometry(starts, camera, t.camera_m is None, t.flower_arc_m, n_tool)
+
+
+def config_at(cfg: ExperimentConfig, start_task: StartTask) -> ExperimentConfig:
+    """``cfg`` with the branch's base where it stands at this start (its pot moved, for
+    ``branch.placement = "moved-pot"``; ``cfg`` itself when the base is the scene's)."""
+    base = start_task.rest.base_in_base_m
+    if np.array_equal(base, np.asarray(cfg.scene.branch_base_in_base_m, dtype=float)):
+        return cfg
+    scene = cfg.scene.model_copy(update={"branch_base_in_base_m": tuple(float(v) for v in base)})
+    return cfg.model_copy(update={"scene": scene})
 
 
 def start_task_at(
@@ -201,15 +248,21 @@ def start_task_at(
     Raises:
         SolverError: the model has no shape there or at the goal.
     """
-    rest = rest_branch(model, cfg, 0, p_start_in_base)
+    if cfg.branch.placement == "moved-pot" and task.starts:
+        rest = moved_branch(task.starts[0].rest, 0, p_start_in_base)
+    else:
+        rest = rest_branch(model, cfg, 0, p_start_in_base)
     return _start_task(cfg, task, rest, _natural_goal_rotation(model, cfg, rest))
 
 
 def _natural_goal_rotation(model: BranchModel, cfg: ExperimentConfig, rest: RestBranch) -> np.ndarray:
     """Gripper at the goal on the moment-free tangent of this start's branch (straight when the branch's
-    rest shape is straight)."""
-    natural = rest if cfg.branch.rest_shape == "start" else None
-    return natural_rotation(model, cfg, natural, np.asarray(cfg.campaign.goal_m, dtype=float))
+    rest shape is straight; its base where this start's branch stands)."""
+    goal = np.asarray(cfg.campaign.goal_m, dtype=float)
+    if cfg.branch.rest_shape == "start":
+        return natural_rotation(model, cfg, rest, goal)
+    shape = _solve_at(model, cfg, goal, rest=None, base=rest.base_in_base_m)
+    return grasp_rotation(tangent_of_shape(model, shape, goal, rest.base_in_base_m), goal)
 
 
 def _start_task(cfg: ExperimentConfig, task: TaskGeometry, rest: RestBranch, R_nat: np.ndarray) -> StartTask:
@@ -232,9 +285,8 @@ def _start_task(cfg: ExperimentConfig, task: TaskGeometry, rest: RestBranch, R_n
 
 
 # ----------------------------------------------------------------------------------------------- helpers
-def _check_goal_in_reach(cfg: ExperimentConfig, goal: np.ndarray) -> None:
+def _check_goal_in_reach(cfg: ExperimentConfig, goal: np.ndarray, base: np.ndarray) -> None:
     """A goal the branch cannot reach has no natural pose, and no plan (raised as the planner would)."""
-    base = np.asarray(cfg.scene.branch_base_in_base_m, dtype=float)
     L = cfg.branch.grasp_arc_length_m
     dist = float(np.linalg.norm(goal - base))
     if dist > L:
@@ -248,6 +300,7 @@ def _with_start_quat(rest: RestBranch, quat_xyzw: np.ndarray) -> RestBranch:
     return RestBranch(
         rest.start,
         rest.p_start_in_base,
+        rest.base_in_base_m,
         rest.rest_coeffs,
         rest.points_in_base,
         rest.tangent_in_base,
@@ -256,16 +309,25 @@ def _with_start_quat(rest: RestBranch, quat_xyzw: np.ndarray) -> RestBranch:
 
 
 def _solve_at(
-    model: BranchModel, cfg: ExperimentConfig, p_in_base: np.ndarray, rest: np.ndarray | None
+    model: BranchModel,
+    cfg: ExperimentConfig,
+    p_in_base: np.ndarray,
+    rest: np.ndarray | None,
+    base: np.ndarray,
 ) -> BranchShape:
-    base = np.asarray(cfg.scene.branch_base_in_base_m, dtype=float)
-    rel = p_in_base - base
+    rel = p_in_base - np.asarray(base, dtype=float)
     shape = model.solve(math.hypot(rel[0], rel[1]), float(rel[2]), cfg.branch.grasp_arc_length_m, rest=rest)
     if not shape.ok:
         raise SolverError(
             f"branch model has no shape for the grasp point {np.round(p_in_base, 4).tolist()}: {shape.reason}"
         )
     return shape
+
+
+def _about_vertical(angle_rad: float) -> np.ndarray:
+    """The rotation (3, 3) by ``angle_rad`` about the base frame's z axis."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _radial(p_in_base: np.ndarray, base_in_base_m: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from branchbench.config.sections import BranchConfig
+from branchbench.config.world import BranchConfig
 from branchbench.errors import SimulationError
 
 ROD_NAME = "rod"

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from branchbench.config.experiment import ExperimentConfig
-from branchbench.config.sections import BranchConfig, SceneConfig
+from branchbench.config.world import BranchConfig, SceneConfig
 from branchbench.errors import SimulationError
 from branchbench.sim.assets import example_robot_data_share, ur5_urdf_path
 from branchbench.sim.branch_rod import (
