@@ -333,6 +333,11 @@ class PerceptionConfig(Section):
     spacing_m: float = Field(
         0.02, ge=1e-3, le=0.5, description="Spacing of the scanned points along the centreline [m]."
     )
+    grasp_assumed: Literal["clamped", "ball"] = Field(
+        "clamped",
+        description="The grasp the planners' force models assume (the robot's gripper design), whatever "
+        "branch.grasp simulates.",
+    )
 
 
 class CampaignConfig(Section):

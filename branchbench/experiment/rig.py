@@ -25,7 +25,9 @@ import numpy as np
 
 from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
+from branchbench.config.variants import Variant
 from branchbench.errors import BranchbenchError, NoPlanError
+from branchbench.experiment.perception import perceive_rest
 from branchbench.experiment.task import StartTask, TaskGeometry, build_task, config_at, start_task_at
 from branchbench.experiment.trial import run_trial
 from branchbench.experiment.trial_result import TrialResult, unstarted_result
@@ -40,6 +42,7 @@ from branchbench.model.safety_map import (
     load_or_build_safety_map,
     model_key,
 )
+from branchbench.model.scan import RestFit
 from branchbench.planning.planner import Planner
 from branchbench.planning.predictive import Predictor
 from branchbench.planning.task_field import TaskField
@@ -64,6 +67,9 @@ class StartKit:
         task_field: The predictive planner's orientation policy and predicted force (None when no variant
             predicts force).
         rest_vertices_in_base: The rod's compiled stress-free shape (n_vertices, 3) [m]; None: straight.
+            The simulation's, never the planners'.
+        perceived_rest: The rest shape the planners believe, fitted to a scan (None when no planner uses
+            one): :func:`branchbench.experiment.perception.perceive_rest`.
     """
 
     start_task: StartTask
@@ -72,6 +78,7 @@ class StartKit:
     wrist_model: WristForceModel
     task_field: TaskField | None
     rest_vertices_in_base: np.ndarray | None
+    perceived_rest: RestFit | None = None
 
     def predictor(self, cfg: ExperimentConfig) -> Predictor:
         """A fresh predictive-planner state for one trial (``cfg``'s nominal EI as its prior)."""
@@ -95,11 +102,13 @@ def build_start_kit(
     """
     kinds = [variants.get(v) for v in variant_names]
     base = np.array(cfg.scene.branch_base_in_base_m)
+    perceived = perceive_rest(cfg, model, start_task) if _uses_rest(cfg, kinds) else None
+    seen = None if perceived is None else perceived.rest_coeffs
     smap = None
     if any(k.zone_aware for k in kinds):
         smap = shared_map if cfg.model.rest != "start" else None
         if smap is None:
-            rest = start_task.rest.rest_coeffs if cfg.model.rest == "start" else None
+            rest = seen if cfg.model.rest == "start" else None
             smap = load_or_build_safety_map(
                 cfg.model, cfg.branch.grasp_arc_length_m, base, model=model, rest=rest
             )
@@ -111,18 +120,32 @@ def build_start_kit(
         model,
         base,
         cfg.branch.grasp_arc_length_m,
-        clamped=cfg.branch.grasp == "clamped",
-        rest_coeffs=start_task.rest.rest_coeffs if cfg.branch.rest_shape == "start" else None,
+        clamped=cfg.perception.grasp_assumed == "clamped",
+        rest_coeffs=seen if cfg.branch.rest_shape == "start" else None,
     )
-    field = _task_field(cfg, model, start_task, wrist) if any(k.predicts_force for k in kinds) else None
-    return StartKit(start_task, planners, smap, wrist, field, rest_vertices_for(cfg, start_task))
+    field = None
+    if any(k.predicts_force for k in kinds):
+        field = _task_field(cfg, model, start_task, wrist, seen)
+    vertices = rest_vertices_for(cfg, start_task)
+    return StartKit(start_task, planners, smap, wrist, field, vertices, perceived)
+
+
+def _uses_rest(cfg: ExperimentConfig, kinds: Sequence[Variant]) -> bool:
+    """Does a planner of ``kinds`` use the branch's rest shape (and so scan it)?"""
+    zone_rest = cfg.model.rest == "start" and any(k.zone_aware for k in kinds)
+    return zone_rest or any(k.predicts_force for k in kinds)
 
 
 def _task_field(
-    cfg: ExperimentConfig, model: BranchModel, start_task: StartTask, wrist: WristForceModel
+    cfg: ExperimentConfig,
+    model: BranchModel,
+    start_task: StartTask,
+    wrist: WristForceModel,
+    rest: np.ndarray | None,
 ) -> TaskField:
-    """The predicted wrist force over the workspace for a start's natural branch, and the orientations."""
-    dense = load_or_build_dense_map(model, rest=start_task.rest.rest_coeffs)
+    """The predicted wrist force over the workspace for a start's perceived branch (``rest``: its
+    reduced coefficients), and the orientations."""
+    dense = load_or_build_dense_map(model, rest=rest)
     field = ForceField(
         dense,
         model,
@@ -140,16 +163,18 @@ def _task_field(
 
 
 def map_rests(
-    cfg: ExperimentConfig, task: TaskGeometry, variant_names: Sequence[str]
+    cfg: ExperimentConfig, model: BranchModel, task: TaskGeometry, variant_names: Sequence[str]
 ) -> list[np.ndarray | None]:
     """The rest shapes (reduced model coefficients; None: straight) whose dense maps the trials of
     ``variant_names`` read: the zone-aware planners' safety maps and the force-predicting planners' fields."""
     kinds = [variants.get(v) for v in variant_names]
+    uses = _uses_rest(cfg, kinds)
+    seen = [perceive_rest(cfg, model, st).rest_coeffs for st in task.starts] if uses else []
     rests: list[np.ndarray | None] = []
     if any(k.zone_aware for k in kinds):
-        rests += [st.rest.rest_coeffs for st in task.starts] if cfg.model.rest == "start" else [None]
+        rests += seen if cfg.model.rest == "start" else [None]
     if any(k.predicts_force for k in kinds):
-        rests += [st.rest.rest_coeffs for st in task.starts]
+        rests += seen
     return rests
 
 
@@ -159,7 +184,7 @@ def prebuild_dense_maps(rig: TrialRig) -> list[str]:
     if rig.task_error is not None:
         return []
     keys: dict[str, None] = {}
-    for rest in map_rests(rig.cfg, rig.task, rig.variant_names):
+    for rest in map_rests(rig.cfg, rig.model, rig.task, rig.variant_names):
         load_or_build_dense_map(rig.model, rest=rest)
         keys[model_key(rig.cfg.model, rest)] = None
     return list(keys)

@@ -1,0 +1,32 @@
+"""What the robot perceives of its branch before the trials from a start: a scan of the rest centreline.
+
+The planners that use a rest shape (``model.rest = "start"`` and the force-predicting variants) get it from
+here, never from the rod's compiled curve: :func:`perceive_rest` scans the branch at rest at the start
+(points every ``perception.spacing_m`` along the centreline from the base to the grasp point, each with
+Gaussian noise of ``perception.noise_m``; :func:`branchbench.model.scan.scan_centreline`) and fits the
+model's rest shape to the scan (:func:`branchbench.model.scan.fit_rest_shape`). The scan's noise comes from
+its own stream of the campaign seed and the start, so every trial from a start, in any worker, plans with
+the same perceived branch, as a robot that scans once before its trials would.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from branchbench.config.experiment import ExperimentConfig
+from branchbench.experiment.task import StartTask
+from branchbench.model.branch_model import BranchModel
+from branchbench.model.scan import RestFit, fit_rest_shape, scan_centreline
+
+#: The scan's stream of the campaign seed (trials draw from theirs: trial_seed) [-].
+SCAN_STREAM = 0x5CA7
+
+
+def perceive_rest(cfg: ExperimentConfig, model: BranchModel, start_task: StartTask) -> RestFit:
+    """The rest shape the planners of ``start_task`` believe: the model's fit to a noisy scan of it."""
+    rest = start_task.rest
+    rng = np.random.default_rng((cfg.campaign.seed, SCAN_STREAM, rest.start))
+    scan = scan_centreline(rest.points_in_base, cfg.perception.noise_m, rng, cfg.perception.spacing_m)
+    return fit_rest_shape(
+        model, scan, rest.base_in_base_m, rest.p_start_in_base, cfg.branch.grasp_arc_length_m
+    )

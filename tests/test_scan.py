@@ -1,0 +1,70 @@
+"""The planners' perception of the branch: a noisy scan of its rest centreline, and the model fitted to it
+(issue 16, item 6)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from branchbench.config.experiment import ExperimentConfig
+from branchbench.config.load import load_config
+from branchbench.config.overrides import with_overrides
+from branchbench.experiment.perception import perceive_rest
+from branchbench.experiment.rig import TrialRig
+from branchbench.model.scan import fit_rest_shape, scan_centreline
+
+
+@pytest.fixture(scope="module")
+def cfg(tmp_path_factory: pytest.TempPathFactory) -> ExperimentConfig:
+    cache = tmp_path_factory.mktemp("cache")
+    return with_overrides(load_config("configs/smoke.toml"), {"model.cache_dir": str(cache)})
+
+
+@pytest.fixture(scope="module")
+def rig(cfg: ExperimentConfig) -> TrialRig:
+    return TrialRig(cfg, variant_names=("informed",))
+
+
+def _fit(cfg: ExperimentConfig, rig: TrialRig, noise_m: float, seed: int):  # type: ignore[no-untyped-def]
+    r = rig.task.start(1).rest
+    scan = scan_centreline(r.points_in_base, noise_m, np.random.default_rng(seed), cfg.perception.spacing_m)
+    fit = fit_rest_shape(rig.model, scan, r.base_in_base_m, r.p_start_in_base, cfg.branch.grasp_arc_length_m)
+    return r, scan, fit
+
+
+def test_a_noiseless_scan_is_the_exact_shape(cfg: ExperimentConfig, rig: TrialRig) -> None:
+    """With noise 0 the fit is the model's own rest shape. Tolerance 3e-5 m: the scan's spline through the
+    shape's 100 points and the feet on 1/256 L chords each err by about 1e-5 L (L ~ 1-2 m)."""
+    r, scan, fit = _fit(cfg, rig, 0.0, 1)
+    assert np.linalg.norm(np.diff(scan, axis=0), axis=1) == pytest.approx(cfg.perception.spacing_m, abs=1e-4)
+    assert fit.rms_error_m < 3e-5 and fit.out_of_plane_rms_m < 1e-12
+    assert np.linalg.norm(fit.points_in_base - r.points_in_base, axis=1).max() < 3e-5
+    # the grasp point is held: to the trapezoid curve's 1e-5, as the task's own shape points are
+    assert np.allclose(fit.points_in_base[-1], r.p_start_in_base, atol=1e-5)
+
+
+def test_the_fit_error_is_the_scan_noise(cfg: ExperimentConfig, rig: TrialRig) -> None:
+    """With 3 mm isotropic noise, the distance of each point to the plane is one noise component (rms within
+    30 % of 3 mm: with M >= 30 points the rms's relative spread is 1/sqrt(2M) <= 13 %), the in-plane
+    distance to the fitted curve is one component less what the m coefficients absorb, and the fitted curve
+    averages the noise: nowhere farther from the truth than one noise's standard deviation."""
+    noise = 0.003
+    r, scan, fit = _fit(cfg, rig, noise, 7)
+    assert len(scan) >= 30
+    assert 0.7 * noise < fit.out_of_plane_rms_m < 1.3 * noise
+    assert 0.5 * noise < fit.rms_error_m < 1.3 * noise
+    assert np.linalg.norm(fit.points_in_base - r.points_in_base, axis=1).max() < noise
+    assert np.allclose(fit.points_in_base[-1], r.p_start_in_base, atol=1e-5)
+
+
+def test_the_planners_get_the_scan_never_the_rod(cfg: ExperimentConfig) -> None:
+    """A force-predicting planner's wrist model holds the perceived rest shape: the same in every rig (its
+    own stream of the campaign seed), not the curve the rod was compiled from."""
+    kits = [TrialRig(cfg, variant_names=("predictive",)) for _ in range(2)]
+    st = kits[0].task.start(1)
+    a, b = (k.kit(k.task.start(1)) for k in kits)
+    assert a.perceived_rest is not None and b.perceived_rest is not None
+    assert np.array_equal(a.wrist_model.rest, a.perceived_rest.rest_coeffs)
+    assert np.array_equal(a.perceived_rest.rest_coeffs, b.perceived_rest.rest_coeffs)
+    assert not np.allclose(a.perceived_rest.rest_coeffs, st.rest.rest_coeffs)
+    assert np.array_equal(perceive_rest(cfg, kits[0].model, st).rest_coeffs, a.perceived_rest.rest_coeffs)
