@@ -64,7 +64,7 @@ def test_out_and_back_returns_to_rest(rig: TrialRig) -> None:
     p0, q0 = st.rest.p_start_in_base, st.rest.quat_start_xyzw
     sim.reset_to_start(p0, q0)
     goal = np.array(rig.cfg.campaign.goal_m)
-    out = p0 + 0.25 * (goal - p0)
+    out = p0 + 0.4 * (goal - p0)
     path = np.vstack([np.linspace(p0, out, 8), np.linspace(out, p0, 8)[1:]])
     quats = np.vstack([slerp_along_path(path[:8], q0, st.quat_goal_xyzw), np.tile(q0, (7, 1))])
     quats[7:] = slerp_along_path(path[7:], quats[7], q0)

@@ -539,7 +539,9 @@ def test_plans_finish_at_the_goal_centre_when_feasible(
     """The last segment to the goal centre is appended only when it is feasible; without the option the
     path ends at the first node inside the goal region."""
     goal = np.array(cfg.campaign.goal_m)
-    on = Planner.from_config(cfg, smap, variant="informed")
+    on = Planner.from_config(
+        with_overrides(cfg, {"planner.finish_at_goal_center": True}), smap, variant="informed"
+    )
     off = Planner.from_config(
         with_overrides(cfg, {"planner.finish_at_goal_center": False}), smap, variant="informed"
     )

@@ -3,7 +3,7 @@ keep the predicted bound, and the immediate no-plan."""
 
 from __future__ import annotations
 
-import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -145,15 +145,46 @@ def test_every_node_and_edge_keeps_the_predicted_bound(rig: TrialRig) -> None:
             assert np.linalg.norm(plan.p_grasp_in_base[-1] - target) < 1e-9
 
 
-def test_infeasible_goal_is_refused_at_once(rig: TrialRig) -> None:
-    """A branch assumed 3x stiffer: the model predicts the goal region over the bound; no search."""
-    st = rig.task.start(3)
-    planner = rig.kit(st).planners["predictive"]
-    stiff = with_overrides(rig.cfg, {"branch.youngs_modulus_pa": 3.0 * rig.cfg.branch.youngs_modulus_pa})
-    pred = Predictor(stiff, rig.kit(st).task_field, rig.kit(st).wrist_model)
-    pred._coarse(planner)  # built once per trial, before its first plan; not what is timed here
-    t0 = time.perf_counter()
-    with pytest.raises(NoPlanError, match=r"predicts no pose of the goal region within 40.0 N: at least \d+"):
+def _believing(rig: TrialRig, start: int, ei_n_m2: float, std_n_m2: float) -> tuple[Predictor, Any, Any]:
+    """A predictor of ``start`` whose estimate of EI is N(ei, std^2), as if learned."""
+    st = rig.task.start(start)
+    kit = rig.kit(st)
+    pred = kit.predictor(rig.cfg)
+    pred.estimate = StiffnessEstimate(ei_n_m2, std_n_m2, pred.estimate.sigma_abs_n, pred.estimate.sigma_rel)
+    return pred, kit.planners["predictive"], st
+
+
+def _ei_at_bound(rig: TrialRig, start: int) -> float:
+    """The EI at which the model's least-loaded pose of the goal region carries exactly the bound [N m^2]."""
+    pred, planner, _ = _believing(rig, start, 1.0, 1.0)
+    return rig.cfg.sensing.threshold_n / pred.least_goal_level_n(planner, 1.0)  # levels are linear in EI
+
+
+def test_a_goal_surely_over_the_bound_is_refused_at_once(rig: TrialRig) -> None:
+    """Even the lower confidence bound (ucb_sigmas below the mean) predicts the goal region over the bound:
+    refused before any search (issue 16, item 8)."""
+    k = rig.cfg.predictive.ucb_sigmas
+    ei = 2.0 * _ei_at_bound(rig, 3)
+    pred, planner, st = _believing(rig, 3, ei, 0.1 * ei)
+    assert pred.estimate.lower_n_m2(k) > 1.5 * _ei_at_bound(rig, 3)
+    with pytest.raises(
+        NoPlanError, match=r"predicts no pose of the goal region within 40.0 N: at least \d+"
+    ) as err:
         pred.plan(planner, st.rest.p_start_in_base, st.rest.quat_start_xyzw, np.random.default_rng(0),
                   quat_goal_xyzw=st.quat_goal_xyzw)  # fmt: skip
-    assert time.perf_counter() - t0 < 1.0  # a threshold on a precomputed map, not a search (issue 9)
+    assert err.value.iterations == 0  # decided on the precomputed map, not by a search
+
+
+def test_a_goal_over_the_bound_only_at_the_mean_is_planned_provisionally(rig: TrialRig) -> None:
+    """The mean predicts the goal region over the bound, the lower confidence bound does not: the planner
+    plans provisionally at the lower bound, to learn (issue 16, item 8; before, it refused on the mean)."""
+    k = rig.cfg.predictive.ucb_sigmas
+    at_bound = _ei_at_bound(rig, 3)
+    ei = 1.2 * at_bound
+    pred, planner, st = _believing(rig, 3, ei, 0.25 * ei)
+    lower = pred.estimate.lower_n_m2(k)
+    assert lower < 0.7 * at_bound
+    pp = pred.plan(planner, st.rest.p_start_in_base, st.rest.quat_start_xyzw, np.random.default_rng(0),
+                   quat_goal_xyzw=st.quat_goal_xyzw)  # fmt: skip
+    assert pp.provisional and pp.ei_n_m2 == pytest.approx(lower)
+    assert pp.predicted_peak_n <= rig.cfg.sensing.threshold_n + 1e-9

@@ -103,6 +103,10 @@ class StiffnessEstimate:
         """Upper confidence bound ``mean + k std`` [N m^2]."""
         return self.mean_n_m2 + k_sigmas * self.std_n_m2
 
+    def lower_n_m2(self, k_sigmas: float) -> float:
+        """Lower confidence bound ``mean - k std`` [N m^2], never below 1 % of the mean (EI > 0)."""
+        return max(self.mean_n_m2 - k_sigmas * self.std_n_m2, 0.01 * self.mean_n_m2)
+
 
 def observation_weights(path_in_base: np.ndarray, spacing_m: float) -> np.ndarray:
     """Weight of each sample (n,) of an executed path (n, 3) [m] as a fraction of one independent

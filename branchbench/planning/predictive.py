@@ -183,11 +183,11 @@ class Predictor:
         """Plan (or replan, with ``failed_paths``) under the predicted bound.
 
         Raises:
-            NoPlanError: even the estimate's mean predicts the goal region out of bounds (at once, with the
-                predicted minimum), or the search found no path.
+            NoPlanError: even the estimate's lower confidence bound predicts the goal region out of bounds
+                (at once, with the predicted minimum), or the search found no path.
         """
         p = self.cfg.predictive
-        ucb, mean = self.estimate.upper_n_m2(p.ucb_sigmas), self.estimate.mean_n_m2
+        ucb = self.estimate.upper_n_m2(p.ucb_sigmas)
         coarse = self._coarse(planner)
         limit = self.limit_at(planner, ucb)
         spent = 0  # iterations of a search given up at the upper bound
@@ -197,21 +197,38 @@ class Predictor:
                 return self._plan_at(*args, max_iterations=p.ucb_max_iterations)
             except NoPlanError as err:
                 spent = err.iterations  # a narrow way at the upper bound: plan with the mean instead
-        limit = self.limit_at(planner, mean)
-        why = coarse.no_way(p_start, mean, limit)
-        if why is not None:
-            raise NoPlanError(
-                f"no plan (predictive): {why} (EI {mean:.2f} N m^2, its estimate)", iterations=spent
-            )
+        ei, limit = self._provisional_ei(planner, p_start, spent)
         # Planned with less than the upper bound: provisional, once, until the wrist has taught EI.
         provisional = not self.learned
         self.learned = True
-        args = (planner, mean, limit, p_start, q_start, rng, quat_goal_xyzw, failed_paths, provisional)
+        args = (planner, ei, limit, p_start, q_start, rng, quat_goal_xyzw, failed_paths, provisional)
         try:
             pp = self._plan_at(*args)
         except NoPlanError as err:
             raise NoPlanError(str(err), iterations=spent + err.iterations) from None
         return dataclasses.replace(pp, search_iterations=pp.search_iterations + spent)
+
+    def _provisional_ei(self, planner: Planner, p_start: np.ndarray, spent: int) -> tuple[float, float]:
+        """The EI to plan with below the upper bound, and its limit: the estimate's mean, or, when the mean
+        predicts the goal region out of bounds, its lower confidence bound (``predictive.ucb_sigmas`` below
+        the mean). Refuses only when even the lower bound predicts every pose of the goal region over the
+        bound: then the stiffness is surely too high (issue 16, item 8).
+
+        Raises:
+            NoPlanError: the lower confidence bound predicts the goal region out of bounds.
+        """
+        coarse, sigmas = self._coarse(planner), self.cfg.predictive.ucb_sigmas
+        why: str | None = None
+        for ei in (self.estimate.mean_n_m2, self.estimate.lower_n_m2(sigmas)):
+            limit = self.limit_at(planner, ei)
+            why = coarse.no_way(p_start, ei, limit)
+            if why is None:
+                return ei, limit
+        raise NoPlanError(
+            f"no plan (predictive): {why} (EI {ei:.2f} N m^2, {sigmas:g} sigma below its estimate "
+            f"{self.estimate.mean_n_m2:.2f})",
+            iterations=spent,
+        )
 
     def _plan_at(
         self,
