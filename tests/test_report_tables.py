@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from branchbench.report.summary import comparison_markdown
+from branchbench.report.table_i import _HEADERS, table_i, table_latex, table_markdown
 from branchbench.report.wilson import WILSON_Z, wilson_interval
 
 
@@ -79,3 +80,43 @@ def test_unknown_stiffness_has_its_own_targets() -> None:
     assert "unknown stiffness (E varies +-30 % per trial" in unknown
     assert "- met: success >= 85 %" in unknown and "mean replans <=" not in unknown
     assert "- met: >= 90 % of trials within 44 N" in unknown
+
+
+def _campaign_rows(route_changes: list[int] | None) -> pd.DataFrame:
+    n = 4
+    data = {
+        "variant": "force-aware",
+        "start": 1,
+        "start_x": 0.66,
+        "start_y": 0.046,
+        "start_z": 0.52,
+        "euclidean_distance_m": 0.5,
+        "success": [True, True, False, True],
+        "path_length_m": [0.6, 0.7, 0.8, 0.9],
+        "goal_offset_m": [0.01, 0.02, 0.0, 0.03],
+        "trial_time_s": 30.0,
+        "replans": [3, 0, 5, 1],
+        "final_torque_norm_nm": [0.2, 0.4, 0.6, 0.8],
+    }
+    if route_changes is not None:
+        data["route_changes"] = route_changes
+    return pd.DataFrame(data, index=range(n))
+
+
+def test_table_i_reports_route_changes_beside_replans() -> None:
+    """Route changes and the final wrist torque are Table I columns (issue 16): their mean and sd over the
+    trials; a table without the column (an older run, a robot's bags) gives an empty cell, not an error."""
+    t = table_i(_campaign_rows([1, 0, 2, 1]), (0.45, -0.43, 0.36))
+    row = t[t["start"] == 1].iloc[0]
+    assert row["route_changes"] == pytest.approx(1.0) and row["route_changes_sd"] == pytest.approx(
+        0.8165, abs=1e-4
+    )
+    assert row["final_torque_nm"] == pytest.approx(0.5)
+    md = table_markdown(t)
+    assert "Route changes" in md and "1.0 ± 0.8" in md
+    tex = table_latex(t)
+    assert (
+        r"\begin{tabular}{|" + "l|" * len(_HEADERS) + "}" in tex and f"multicolumn{{{len(_HEADERS)}}}" in tex
+    )
+    old = table_i(_campaign_rows(None), (0.45, -0.43, 0.36))
+    assert math.isnan(old[old["start"] == 1].iloc[0]["route_changes"])

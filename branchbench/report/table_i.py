@@ -50,7 +50,9 @@ def table_i(trials: pd.DataFrame, goal_m: np.ndarray | Sequence[float]) -> pd.Da
         Tidy table: one row per (variant, start) and one ``start == "total"`` row per variant. Columns:
         variant, start, x, y, z, trials, successes, success_rate, wilson_low, wilson_high,
         euclidean_distance_m, path_length_m, path_length_sd_m, goal_offset_m, trial_time_s, trial_time_sd_s,
-        replans, replans_sd, and ``paper_*`` counterparts (NaN where the paper has no value).
+        replans, replans_sd, route_changes, route_changes_sd, final_torque_nm, final_torque_sd_nm (NaN
+        where the trials have no such column), flower_angle_deg, flower_angle_sd_deg, and ``paper_*``
+        counterparts (NaN where the paper has no value).
     """
     rows: list[dict[str, Any]] = []
     goal = np.asarray(goal_m, dtype=float)
@@ -67,6 +69,11 @@ def table_i(trials: pd.DataFrame, goal_m: np.ndarray | Sequence[float]) -> pd.Da
     return pd.DataFrame(rows)
 
 
+def _optional(ts: pd.DataFrame, column: str) -> tuple[float, float]:
+    """Mean and sd of a column that older tables (and a robot's bags) may not have: NaN then."""
+    return _mean_sd(ts[column]) if column in ts else (math.nan, math.nan)
+
+
 def _row(variant: str, start: Any, xyz: np.ndarray, dist: float, ts: pd.DataFrame) -> dict[str, Any]:
     n = len(ts)
     ok = ts["success"].astype(bool)
@@ -76,9 +83,9 @@ def _row(variant: str, start: Any, xyz: np.ndarray, dist: float, ts: pd.DataFram
     tt, tt_sd = _mean_sd(ts["trial_time_s"])
     rp, rp_sd = _mean_sd(ts["replans"])
     go, _ = _mean_sd(ts.loc[ok, "goal_offset_m"])
-    fa, fa_sd = (
-        _mean_sd(ts["flower_camera_angle_deg"]) if "flower_camera_angle_deg" in ts else (math.nan,) * 2
-    )
+    fa, fa_sd = _optional(ts, "flower_camera_angle_deg")
+    rc, rc_sd = _optional(ts, "route_changes")
+    tq, tq_sd = _optional(ts, "final_torque_norm_nm")
     row: dict[str, Any] = {
         "variant": variant,
         "start": start,
@@ -98,6 +105,10 @@ def _row(variant: str, start: Any, xyz: np.ndarray, dist: float, ts: pd.DataFram
         "trial_time_sd_s": tt_sd,
         "replans": rp,
         "replans_sd": rp_sd,
+        "route_changes": rc,
+        "route_changes_sd": rc_sd,
+        "final_torque_nm": tq,
+        "final_torque_sd_nm": tq_sd,
         "flower_angle_deg": fa,
         "flower_angle_sd_deg": fa_sd,
     }
@@ -200,8 +211,10 @@ _HEADERS = (
     "Goal offset (m)",
     "Planning time (s)",
     "Replanning attempts",
+    "Route changes",
     "Success",
     "Flower-camera angle (deg)",
+    "Wrist torque at the end (N m)",
 )
 
 
@@ -221,20 +234,24 @@ def _cells(r: pd.Series) -> list[tuple[str, str]]:
             _pm(r["paper_trial_time_s"], r["paper_trial_time_sd_s"], 2),
         ),
         (_pm(r["replans"], r["replans_sd"], 1), _pm(r["paper_replans"], r["paper_replans_sd"], 2)),
+        (_pm(r["route_changes"], r["route_changes_sd"], 1), "–"),
         (_success_cell(r), _paper_success_cell(r)),
         (_pm(r["flower_angle_deg"], r["flower_angle_sd_deg"], 1), "–"),
+        (_pm(r["final_torque_nm"], r["final_torque_sd_nm"], 2), "–"),
     ]
 
 
 CAPTION = (
     "Per start: mean ± sd over all trials (path length of the executed grasp-point path, planning time = "
     "trial time from start to end, simulated motion plus planning compute as the 400 s limit counts it, "
-    "replans), goal offset over the successful trials; success = "
-    "grasp point within the goal radius with the branch held. Total: success rate with its Wilson 95 % "
+    "replans, route changes: replans whose new path leaves the stopped plan's remainder by 5 cm or more), "
+    "goal offset over the successful trials; success = the settled grasp point within the goal radius at "
+    "the end of the last plan, with the branch held, in time. Total: success rate with its Wilson 95 % "
     "interval. Flower-camera angle: between the flower's facing direction and its line of sight to the "
     "camera at the end of the trial (beyond the paper, which reports no angle; success stays its rule, about "
-    "position only). Paper values: the paper's Table I (force-aware planner only), matched to a start by its "
-    "position."
+    "position only). Wrist torque at the end: the norm of the settled F/T torque, what the flower's turn "
+    "costs the grasp (beyond the paper). Paper values: the paper's Table I (force-aware planner only), "
+    "matched to a start by its position."
 )
 
 
@@ -297,12 +314,14 @@ def table_latex(table: pd.DataFrame) -> str:
         r"\centering",
         r"\caption{" + _tex_escape(CAPTION) + " Cells: this run (paper).}",
         r"\resizebox{\textwidth}{!}{",
-        r"\begin{tabular}{|l|l|l|l|l|l|l|l|}",
+        r"\begin{tabular}{|" + "l|" * len(_HEADERS) + "}",
         r"\hline",
     ]
     lines.append(" & ".join(rf"\textbf{{{_tex_escape(h)}}}" for h in _HEADERS) + r" \\ \hline")
     for variant in ordered_variants(list(table["variant"].unique())):
-        lines.append(rf"\multicolumn{{8}}{{|l|}}{{\textbf{{{_tex_escape(variant)}}}}} \\ \hline")
+        lines.append(
+            rf"\multicolumn{{{len(_HEADERS)}}}{{|l|}}{{\textbf{{{_tex_escape(variant)}}}}} \\ \hline"
+        )
         for _, r in table[table["variant"] == variant].iterrows():
             cells = [sim if paper in ("", "–") else f"{sim} ({paper})" for sim, paper in _cells(r)]
             lines.append(" & ".join(_tex_escape(c) for c in cells) + r" \\ \hline")
