@@ -43,6 +43,7 @@ RESULTS = Path("results")  # the dense-map cache of the repository: results/cach
 
 MARGIN_N = 5.0  # rule (a): at least this far below the bound
 INFORMED_BAND_N = (40.0, 60.0)  # rule (c)
+BOUNDARY = 0.999  # the goal region's boundary shell, a fraction of R (issue 16, item 7)
 MAX_EXTENSION = 0.95  # starts and goal within this fraction of L from the base (a taut branch is no branch)
 #: Largest azimuth (about the base's vertical) between a start and the goal [deg]. The planar model swings
 #: the rest shape into the plane of the grasp point for free; the real (and the simulated) branch pays that
@@ -89,13 +90,21 @@ def straight_to_region(start: np.ndarray, goal: np.ndarray, radius_m: float, n: 
 
 
 def goal_ball_points(centre: np.ndarray, radius: float) -> np.ndarray:
-    """Centre plus two Fibonacci shells (0.5 R and 0.9 R) of the goal region (n, 3) [m]."""
-    n = 24
+    """Centre, two Fibonacci shells (0.5 R and 0.9 R, 24 points each) and the boundary (BOUNDARY R, 200
+    points) of the goal region (n, 3) [m]. The least load lies on the boundary (a load grows away from the
+    start), so the boundary is sampled densely (issue 16, item 7: 0.5 R and 0.9 R alone stopped short)."""
+    shells = [centre[None, :]]
+    for frac, n in ((0.5, 24), (0.9, 24), (BOUNDARY, 200)):
+        shells.append(centre + frac * radius * _fibonacci_dirs(n))
+    return np.vstack(shells)
+
+
+def _fibonacci_dirs(n: int) -> np.ndarray:
+    """``n`` near-uniform unit vectors (n, 3) on the sphere (Fibonacci lattice)."""
     k = np.arange(n) + 0.5
     phi = np.arccos(1 - 2 * k / n)
     th = math.pi * (1 + 5**0.5) * k
-    dirs = np.column_stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)])
-    return np.vstack([centre, centre + 0.5 * radius * dirs, centre + 0.9 * radius * dirs])
+    return np.column_stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)])
 
 
 def _loads(fm: WristForceModel, pts: np.ndarray, quats: np.ndarray, EI_per_E: float) -> np.ndarray:
@@ -237,16 +246,17 @@ def _straight(sim, st, end: np.ndarray, cfg: ExperimentConfig, goal_stop: bool):
 
 
 def _region_probe(rig, st, cfg: ExperimentConfig, n_best: int = 6) -> np.ndarray:  # noqa: ANN001
-    """Goal-region points to check in the simulation: the model's ``n_best`` least-loaded of the full probe,
-    plus every third point of it (the model is good to ~10 %, so its minimum is near the true one)."""
+    """Goal-region points to check in the simulation: the model's ``n_best`` least-loaded of the full probe
+    (the boundary's, in practice), plus every third interior point of it (the model is good to ~10 %, so
+    its minimum is near the true one)."""
     goal, R = np.array(cfg.campaign.goal_m), cfg.planner.goal_radius_m
     ball = goal_ball_points(goal, R)
-    base, L = np.array(cfg.scene.branch_base_in_base_m), cfg.branch.grasp_arc_length_m
+    base, L = st.rest.base_in_base_m, cfg.branch.grasp_arc_length_m  # the start's pot (branch.placement)
     fm = WristForceModel(
         rig.model, base, L, clamped=cfg.branch.grasp == "clamped", rest_coeffs=st.rest.rest_coeffs
     )
     loads = _loads(fm, ball, np.tile(st.quat_goal_xyzw, (len(ball), 1)), 1.0)
-    pick = sorted(set(np.argsort(loads)[:n_best].tolist()) | set(range(1, len(ball), 3)))
+    pick = sorted(set(np.argsort(loads)[:n_best].tolist()) | set(range(1, 49, 3)))
     return ball[pick]
 
 
@@ -257,9 +267,10 @@ def confirm(cfg: ExperimentConfig, plan_seed: int, plans: int) -> list[dict[str,
 
     rig = TrialRig(cfg)
     goal = np.array(cfg.campaign.goal_m)
-    base, L = np.array(cfg.scene.branch_base_in_base_m), cfg.branch.grasp_arc_length_m
+    L = cfg.branch.grasp_arc_length_m
     rows = []
     for st in rig.task.starts:
+        base = st.rest.base_in_base_m
         sim = rig.simulation(st)
         state = sim.reset_to_start(st.rest.p_start_in_base, st.rest.quat_start_xyzw)
         seg = _straight(sim, st, goal, cfg, goal_stop=True)
@@ -269,11 +280,14 @@ def confirm(cfg: ExperimentConfig, plan_seed: int, plans: int) -> list[dict[str,
         out = goal + (goal - base) / np.linalg.norm(goal - base) * 0.25 * L
         pull = _straight(sim, st, out, cfg, goal_stop=False)
         slip_at = float(np.linalg.norm(pull.p_grasp_in_base - base) - L)
-        informed = []
+        informed, replans, routes = [], [], []
         for k in range(plans):
-            spec = TrialSpec("informed", st.rest.start, k + 1, trial_seed(plan_seed, st.rest.start, k + 1))
-            r = rig.run(spec)
+            seed = trial_seed(plan_seed, st.rest.start, k + 1)
+            r = rig.run(TrialSpec("informed", st.rest.start, k + 1, seed))
             informed.append(max(r.peak_fx_n, r.peak_fy_n, r.peak_fz_n))
+            fa = rig.run(TrialSpec("force-aware", st.rest.start, k + 1, seed))
+            replans.append(fa.replans)
+            routes.append(fa.route_changes)
         rows.append(
             {
                 "start": st.rest.start,
@@ -284,6 +298,8 @@ def confirm(cfg: ExperimentConfig, plan_seed: int, plans: int) -> list[dict[str,
                 "slipped_beyond_reach_m": slip_at if pull.slipped else math.nan,
                 "informed_peak_median_n": float(np.median(informed)),
                 "informed_peak_max_n": float(np.max(informed)),
+                "force_aware_replans_median": float(np.median(replans)),
+                "force_aware_route_changes_median": float(np.median(routes)),
             }
         )
         print(rows[-1], flush=True)
