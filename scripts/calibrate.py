@@ -309,6 +309,44 @@ def confirm(cfg: ExperimentConfig, plan_seed: int, plans: int) -> list[dict[str,
     return rows
 
 
+def moved_pot_search(cfg: ExperimentConfig) -> list[dict[str, object]]:
+    """``branch.placement = "moved-pot"`` (issue 16, item 5): one branch, the natural shape of start r,
+    its pot moved so that it is at rest at each start. Per r, the model's least goal-region load at each
+    start (the boundary probe, at the goal orientation, at the config's EI). A branch passes rule (a) when
+    every start's least load is at least MARGIN_N under the bound."""
+    from branchbench.errors import BranchbenchError
+    from branchbench.experiment.task import build_task
+
+    model = BranchModel(cfg.model)
+    starts = [list(s) for s in cfg.campaign.starts_m]
+    goal, R, L = np.array(cfg.campaign.goal_m), cfg.planner.goal_radius_m, cfg.branch.grasp_arc_length_m
+    rows: list[dict[str, object]] = []
+    for r in range(len(starts)):
+        order = [starts[r]] + starts[:r] + starts[r + 1 :]
+        c = with_overrides(cfg, {"branch.placement": "moved-pot", "campaign.starts_m": order})
+        try:
+            task = build_task(c, model)
+        except BranchbenchError as err:
+            rows.append({"shape_of_start": r + 1, "passes_a": False, "why": str(err)})
+            print(rows[-1], flush=True)
+            continue
+        least = []
+        for st in task.starts:
+            fm = WristForceModel(
+                model, st.rest.base_in_base_m, L, clamped=True, rest_coeffs=st.rest.rest_coeffs
+            )
+            ball = goal_ball_points(goal, R)
+            loads = _loads(
+                fm, ball, np.tile(st.quat_goal_xyzw, (len(ball), 1)), cfg.branch.bending_stiffness_n_m2
+            )
+            least.append(float(loads.min()))
+        worst = max(least)
+        ok = worst <= cfg.sensing.threshold_n - MARGIN_N
+        rows.append({"shape_of_start": r + 1, "passes_a": ok, "least_goal_load_n": least, "worst_n": worst})
+        print(rows[-1], flush=True)
+    return rows
+
+
 def zones_vs_force(cfg: ExperimentConfig) -> dict[str, dict[str, float]]:
     """The paper's zones against the model's force over its dense map (the straight-rest model, this
     branch's L and EI): the median and quartiles of |F| per zone [N]. Zones sort the shape, not the force."""
@@ -343,9 +381,16 @@ def main() -> None:
     ap.add_argument("--plan-seed", type=int, default=7001, help="first plan seed (not the campaign's)")
     ap.add_argument("--top", type=int, default=12)
     ap.add_argument("--confirm", action="store_true", help="check the config itself in the simulation")
+    ap.add_argument("--moved-pot", action="store_true", help="search one branch at every start (item 5)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     cfg = with_default_cache(load_config(args.config), RESULTS)
+    if args.moved_pot:
+        rows = moved_pot_search(cfg)
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "moved_pot.json").write_text(json.dumps(rows, indent=1) + "\n")
+        return
     if args.confirm:
         rows = confirm(cfg, args.plan_seed, max(args.plans, 1))
         zones = zones_vs_force(cfg)
