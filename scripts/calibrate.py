@@ -318,12 +318,11 @@ def moved_pot_search(cfg: ExperimentConfig) -> list[dict[str, object]]:
     from branchbench.experiment.task import build_task
 
     model = BranchModel(cfg.model)
-    starts = [list(s) for s in cfg.campaign.starts_m]
+    starts = cfg.campaign.starts_m
     goal, R, L = np.array(cfg.campaign.goal_m), cfg.planner.goal_radius_m, cfg.branch.grasp_arc_length_m
     rows: list[dict[str, object]] = []
     for r in range(len(starts)):
-        order = [starts[r]] + starts[:r] + starts[r + 1 :]
-        c = with_overrides(cfg, {"branch.placement": "moved-pot", "campaign.starts_m": order})
+        c = with_overrides(cfg, {"branch.placement": "moved-pot", "branch.moved_pot_shape_start": r + 1})
         try:
             task = build_task(c, model)
         except BranchbenchError as err:

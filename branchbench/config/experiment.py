@@ -47,6 +47,11 @@ class ExperimentConfig(Section):
                 f"task.flower_arc_m ({self.task.flower_arc_m} m) lies beyond the branch's free tip "
                 f"(branch.tip_length_m = {self.branch.tip_length_m} m)"
             )
+        if self.branch.moved_pot_shape_start > len(self.campaign.starts_m):
+            raise ValueError(
+                f"branch.moved_pot_shape_start = {self.branch.moved_pot_shape_start}, but campaign.starts_m "
+                f"has {len(self.campaign.starts_m)} starts"
+            )
         self._check_predictive()
         return self
 

@@ -93,8 +93,14 @@ class BranchConfig(Section):
         "per-start",
         description="Where the branch stands at each start: 'per-start' (each start is its own natural "
         "branch, the model's shape there, at scene.branch_base_in_base_m) or 'moved-pot' (one branch, "
-        "one rest shape, the model's shape at start 1; its pot is moved for every other start so that the "
-        "branch is at rest there: the paper's single branch at five start poses).",
+        "one rest shape, the model's shape at branch.moved_pot_shape_start; its pot is moved for every "
+        "other start so that the branch is at rest there: the paper's single branch at five start poses).",
+    )
+    moved_pot_shape_start: int = Field(
+        1,
+        ge=1,
+        description="With placement = 'moved-pot': the start whose natural shape (at "
+        "scene.branch_base_in_base_m) is the one branch, 1-based.",
     )
     rest_shape: Literal["start", "straight"] = Field(
         "start",

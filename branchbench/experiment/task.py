@@ -153,13 +153,14 @@ def moved_branch(rest: RestBranch, start: int, p_start_in_base: np.ndarray) -> R
 
 
 def start_branches(model: BranchModel, cfg: ExperimentConfig) -> list[RestBranch]:
-    """The branch at every campaign start: its own natural branch (``per-start``), or start 1's branch with
-    its pot moved under each start (``moved-pot``)."""
+    """The branch at every campaign start: its own natural branch (``per-start``), or the natural branch of
+    start ``branch.moved_pot_shape_start`` with its pot moved under each start (``moved-pot``)."""
     starts = [np.asarray(p, dtype=float) for p in cfg.campaign.starts_m]
-    first = rest_branch(model, cfg, 1, starts[0])
     if cfg.branch.placement == "moved-pot":
-        return [first] + [moved_branch(first, i + 1, p) for i, p in enumerate(starts) if i > 0]
-    return [first] + [rest_branch(model, cfg, i + 1, p) for i, p in enumerate(starts) if i > 0]
+        k = cfg.branch.moved_pot_shape_start
+        one = rest_branch(model, cfg, k, starts[k - 1])
+        return [moved_branch(one, i + 1, p) for i, p in enumerate(starts)]
+    return [rest_branch(model, cfg, i + 1, p) for i, p in enumerate(starts)]
 
 
 def natural_rotation(
