@@ -405,6 +405,11 @@ class CampaignConfig(Section):
     youngs_modulus_jitter: float = Field(
         0.0, ge=0, lt=1, description="Per-trial relative jitter of E (uniform +-fraction)."
     )
+    goal_oracle: bool = Field(
+        False,
+        description="Record per trial the simulation's least goal-region load at the trial's E "
+        "(goal_least_load_n; a rig-side probe the planners never see), to judge which trials were feasible.",
+    )
     out_dir: Path = Field(Path("results/paper"), description="Campaign output directory.")
 
     @model_validator(mode="after")

@@ -17,6 +17,7 @@ variant's planner, the task and a fresh predictor as arguments, and never calls 
 
 from __future__ import annotations
 
+import dataclasses
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.variants import Variant
 from branchbench.errors import BranchbenchError, NoPlanError
+from branchbench.experiment.goal_oracle import least_goal_load_n
 from branchbench.experiment.perception import perceive_rest
 from branchbench.experiment.task import StartTask, TaskGeometry, build_task, config_at, start_task_at
 from branchbench.experiment.trial import run_trial
@@ -229,6 +231,7 @@ class TrialRig:
         self._shared_map: SafetyMap | None = None
         self._kits: dict[tuple[float, ...], StartKit] = {}
         self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
+        self._goal_loads: dict[int, float] = {}  # the oracle's per start (goal_least_load_n)
 
     @property
     def task(self) -> TaskGeometry:
@@ -313,4 +316,18 @@ class TrialRig:
         predictor = kit.predictor(self.cfg) if variants.get(spec.variant).predicts_force else None
         if spec.variant not in kit.planners:
             raise ValueError(f"trial {spec.key}: this rig was built for {', '.join(self.variant_names)}")
-        return run_trial(tcfg, spec, sim, kit.planners[spec.variant], self.task, log, predictor)
+        result = run_trial(tcfg, spec, sim, kit.planners[spec.variant], self.task, log, predictor)
+        if not self.cfg.campaign.goal_oracle:
+            return result
+        scale = tcfg.branch.youngs_modulus_pa / self.cfg.branch.youngs_modulus_pa  # module goal_oracle
+        return dataclasses.replace(result, goal_least_load_n=self.goal_least_load_n(start_task) * scale)
+
+    def goal_least_load_n(self, start_task: StartTask) -> float:
+        """The oracle's least goal-region load of a start at the campaign's nominal E [N] (probed once)."""
+        key = start_task.rest.start
+        if key not in self._goal_loads:
+            sim = self.simulation(start_task)
+            self._goal_loads[key] = least_goal_load_n(
+                config_at(self.cfg, start_task), self.model, sim, start_task
+            )
+        return self._goal_loads[key]

@@ -55,6 +55,9 @@ class TrialResult:
     ei_estimate_n_m2: float  # the predictive planner's EI estimate at the end (NaN for other variants)
     slip: bool
     youngs_modulus_pa: float
+    #: The simulation's least goal-region load at this trial's E, from the rig's oracle (NaN: no oracle;
+    #: ``campaign.goal_oracle``) [N]. The planners never see it.
+    goal_least_load_n: float = math.nan
 
     def row(self) -> dict[str, Any]:
         return asdict(self)
