@@ -6,9 +6,11 @@ target on every trial would reward entering the region over the bound. The oracl
 the goal region is feasible at that trial's true E. It probes in the simulation: the model, given the true
 rest shape (rig side only), ranks the goal region's boundary (``BOUNDARY`` R, where the least load lies) and
 centre; the arm then follows a straight line from the start to each of the ``PROBE_BEST`` best and the
-settled load there is read. The probe runs once per start at the campaign's nominal E; a trial's least load
-is that times E / E_nominal: with the rod's positions fixed by the grasp, its elastic load is proportional to
-E (the rod's weight, 0.4-0.5 N at the wrist, is the part that does not scale).
+settled force there is read. With the rod's positions fixed by the grasp, its elastic load is
+proportional to E, and the rest (the rod's weight, tared out at the start but shared differently at the goal:
+-1.6 N measured) is not: the wrist force is affine in E. So the probe runs once per start at the campaign's
+nominal E and once at twice it, and a trial's force at each probed pose is the line through the two at its
+own E (:func:`least_level_at`); the least level over the poses is the trial's least goal load.
 """
 
 from __future__ import annotations
@@ -35,24 +37,34 @@ PROBE_BEST = 6
 _PATH_POINTS = 25
 
 
-def least_goal_load_n(
-    cfg: ExperimentConfig, model: BranchModel, sim: Simulation, start_task: StartTask
-) -> float:
-    """The least settled force level [N] (``sensing.threshold_mode``) over the probed goal poses, at the
-    simulation's E; NaN when no probe path could be followed to its end."""
+def settled_goal_forces(
+    cfg: ExperimentConfig,
+    model: BranchModel,
+    sim: Simulation,
+    start_task: StartTask,
+    n_best: int = PROBE_BEST,
+) -> np.ndarray:
+    """The settled wrist force (n_best, 3) [N] at the model's ``n_best`` least-loaded goal poses, followed
+    in ``sim`` by straight lines from the start (NaN rows where a path could not be followed to its end)."""
     goal = np.asarray(cfg.campaign.goal_m, dtype=float)
-    probe = _ranked_probe(cfg, model, start_task, goal)
     rest = start_task.rest
-    least = math.nan
-    for end in probe[:PROBE_BEST]:
+    out = np.full((n_best, 3), np.nan)
+    for i, end in enumerate(_ranked_probe(cfg, model, start_task, goal)[:n_best]):
         sim.reset_to_start(rest.p_start_in_base, rest.quat_start_xyzw)
         path = np.linspace(rest.p_start_in_base, end, _PATH_POINTS)
         quats = slerp_along_path(path, rest.quat_start_xyzw, start_task.quat_goal_xyzw)
         res = sim.follow(path, quats, time_limit_s=120.0)
         if res.status == "done" and len(res.force_n):
-            level = force_level(np.asarray(res.force_n[-1]), cfg.sensing.threshold_mode)
-            least = level if math.isnan(least) else min(least, level)
-    return least
+            out[i] = np.asarray(res.force_n[-1], dtype=float)
+    return out
+
+
+def least_level_at(at_nominal_n: np.ndarray, at_double_n: np.ndarray, scale: float, mode: str) -> float:
+    """The least force level [N] over the probed poses at E = ``scale`` E_nominal, from their forces at the
+    nominal E and at twice it (affine in E); NaN when no pose was reached."""
+    forces = at_nominal_n + (scale - 1.0) * (at_double_n - at_nominal_n)
+    levels = [force_level(f, mode) for f in forces if np.isfinite(f).all()]
+    return min(levels) if levels else math.nan
 
 
 def _ranked_probe(

@@ -28,12 +28,12 @@ from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.variants import Variant
 from branchbench.errors import BranchbenchError, NoPlanError
-from branchbench.experiment.goal_oracle import least_goal_load_n
+from branchbench.experiment.goal_oracle import least_level_at, settled_goal_forces
 from branchbench.experiment.perception import perceive_rest
 from branchbench.experiment.task import StartTask, TaskGeometry, build_task, config_at, start_task_at
 from branchbench.experiment.trial import run_trial
 from branchbench.experiment.trial_result import TrialResult, unstarted_result
-from branchbench.experiment.trial_spec import TrialSpec, jittered_config, trial_streams
+from branchbench.experiment.trial_spec import TrialSpec, jittered_config, trial_streams, with_youngs_modulus
 from branchbench.io.log_writer import TrialLog
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.force_field import ForceField
@@ -231,7 +231,7 @@ class TrialRig:
         self._shared_map: SafetyMap | None = None
         self._kits: dict[tuple[float, ...], StartKit] = {}
         self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
-        self._goal_loads: dict[int, float] = {}  # the oracle's per start (goal_least_load_n)
+        self._goal_loads: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # the oracle's, per start
 
     @property
     def task(self) -> TaskGeometry:
@@ -319,15 +319,20 @@ class TrialRig:
         result = run_trial(tcfg, spec, sim, kit.planners[spec.variant], self.task, log, predictor)
         if not self.cfg.campaign.goal_oracle:
             return result
-        scale = tcfg.branch.youngs_modulus_pa / self.cfg.branch.youngs_modulus_pa  # module goal_oracle
-        return dataclasses.replace(result, goal_least_load_n=self.goal_least_load_n(start_task) * scale)
+        scale = tcfg.branch.youngs_modulus_pa / self.cfg.branch.youngs_modulus_pa
+        nominal, double = self.goal_forces(start_task)
+        least = least_level_at(nominal, double, scale, self.cfg.sensing.threshold_mode)
+        return dataclasses.replace(result, goal_least_load_n=least)
 
-    def goal_least_load_n(self, start_task: StartTask) -> float:
-        """The oracle's least goal-region load of a start at the campaign's nominal E [N] (probed once)."""
+    def goal_forces(self, start_task: StartTask) -> tuple[np.ndarray, np.ndarray]:
+        """The oracle's settled forces at a start's probed goal poses, at the nominal E and twice it, each
+        (k, 3) [N] (probed once per start; :mod:`branchbench.experiment.goal_oracle`)."""
         key = start_task.rest.start
         if key not in self._goal_loads:
-            sim = self.simulation(start_task)
-            self._goal_loads[key] = least_goal_load_n(
-                config_at(self.cfg, start_task), self.model, sim, start_task
+            cfg = config_at(self.cfg, start_task)
+            double = with_youngs_modulus(cfg, 2.0 * cfg.branch.youngs_modulus_pa)
+            self._goal_loads[key] = (
+                settled_goal_forces(cfg, self.model, self.simulation(start_task), start_task),
+                settled_goal_forces(double, self.model, self.simulation(start_task, double), start_task),
             )
         return self._goal_loads[key]

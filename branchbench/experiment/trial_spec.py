@@ -49,5 +49,10 @@ def jittered_config(cfg: ExperimentConfig, rng: np.random.Generator) -> Experime
     factor = float(rng.uniform(1.0 - j, 1.0 + j)) if j > 0 else 1.0
     if factor == 1.0:
         return cfg
-    branch = cfg.branch.model_copy(update={"youngs_modulus_pa": cfg.branch.youngs_modulus_pa * factor})
+    return with_youngs_modulus(cfg, cfg.branch.youngs_modulus_pa * factor)
+
+
+def with_youngs_modulus(cfg: ExperimentConfig, youngs_modulus_pa: float) -> ExperimentConfig:
+    """``cfg`` with the branch's Young's modulus set (a copy; no validation re-run, as for a jitter)."""
+    branch = cfg.branch.model_copy(update={"youngs_modulus_pa": youngs_modulus_pa})
     return cfg.model_copy(update={"branch": branch})
