@@ -11,8 +11,10 @@ line. The flags several commands share are in :mod:`branchbench.cli_options`, th
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -30,15 +32,46 @@ from branchbench.cli_options import (
     VariantsOpt,
     WorkersOpt,
     check_executor,
+    fill_variant_help,
     int_list,
     load,
+    variant_help,
     variant_list,
 )
+from branchbench.cli_tools import (
+    DryRunOpt,
+    cache_app,
+    compare_cmd,
+    config_keys_cmd,
+    print_dry_run,
+    record_history,
+    show_cmd,
+)
+from branchbench.config.variants import BUILTIN
 from branchbench.errors import ConfigError
+
+
+class _Commands(OneLineErrors):
+    """The root group: :class:`OneLineErrors`, with every registered variant, plugins included, in the help of
+    the variant options (:func:`~branchbench.cli_options.fill_variant_help`)."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        fill_variant_help(self, list(sys.argv[1:] if args is None else args))
+        return super().main(args, prog_name, complete_var, standalone_mode, windows_expand_args, **extra)
+
 
 app = OneLineTyper(
     name="branchbench",
-    cls=OneLineErrors,
+    cls=_Commands,
+    rich_markup_mode=None,  # plain click help: brackets ([m], [count]) are text, nothing is cut or boxed
     help="Force-aware branch manipulation experiments: geometric branch model and safety map, "
     "constrained RRT*, MuJoCo UR5 trials, campaigns and reports. Units: m, s, N, Pa, rad.",
     no_args_is_help=True,
@@ -70,7 +103,7 @@ def safety_map_cmd(
 
     Writes safety_map.csv (x, z [m], zone, energy_over_EI [1/m], fx/fz_over_EI [1/m^2], solve_ms),
     safety_map.png, branch_shapes.png (Fig. 2a), dense_map.npz (the lookup map over r/L, z/L, cached
-    under model.cache_dir) and safety_map.json (config, seed, versions).
+    in the user cache) and safety_map.json (config, seed, versions).
     """
     with user_errors():
         from branchbench.config.overrides import with_default_cache
@@ -127,7 +160,9 @@ def _check_plan_outputs(out: Path, fig_path: Path) -> None:
         raise ConfigError(
             f"--plot {fig_path}: unknown figure format {fmt!r} (valid: {', '.join(sorted(formats))})"
         )
-    if out.resolve() == fig_path.resolve():
+    import os
+
+    if os.path.realpath(out) == os.path.realpath(fig_path):  # realpath: a loop of links is no error here
         raise ConfigError(f"--out and --plot name the same file {out}")
     for p in (out, fig_path):  # both checked before either directory is created
         check_output_path(p)
@@ -146,7 +181,7 @@ def plan_cmd(
         str | None, typer.Option("--goal", help="Goal x,y,z in metres (default campaign.goal_m).")
     ] = None,
     variant: Annotated[
-        str | None, typer.Option("--variant", help="baseline | informed | force-aware (default: config).")
+        str | None, typer.Option("--variant", help=variant_help("variant", [v.name for v in BUILTIN]))
     ] = None,
     seed: SeedOpt = None,
     out: Annotated[Path, typer.Option("--out", help="Waypoint JSON to write.")] = Path(
@@ -251,6 +286,7 @@ def run_trials_cmd(
         Path | None, typer.Option("--out", help="Campaign directory. Default: config (results/paper).")
     ] = None,
     resume: ResumeOpt = True,
+    dry_run: DryRunOpt = False,
     sets: SetOpt = None,
 ) -> None:
     """Run every (variant, start, trial) of the campaign: trials.csv, run.json and one MCAP per trial.
@@ -267,6 +303,8 @@ def run_trials_cmd(
         specs = trial_specs(
             cfg, variants=variant_list(variants), starts=int_list(starts, "--starts"), trials=trials
         )
+        if dry_run:
+            return print_dry_run([(cfg, cfg.campaign.out_dir, specs)], not resume, workers)
         with campaign_progress() as progress:
             summary = run_campaign(
                 cfg,
@@ -278,6 +316,7 @@ def run_trials_cmd(
                 fresh=not resume,
                 progress=progress,
             )
+        record_history(summary, workers, cfg.model.cache_dir)
         typer.echo(summary.describe())
         typer.echo(f"wrote {summary.out_dir / 'trials.csv'} and {summary.out_dir / 'mcap'}/")
 
@@ -305,6 +344,7 @@ def sweep_cmd(
         Path, typer.Option("--out", help="Sweep directory: sweep.json and one run directory per point.")
     ] = Path("results/sweep"),
     resume: ResumeOpt = True,
+    dry_run: DryRunOpt = False,
 ) -> None:
     """Run a campaign at every point of a grid of config values (a parameter sweep).
 
@@ -327,6 +367,17 @@ def sweep_cmd(
             starts=int_list(starts, "--starts"),
             trials=trials,
         )
+        if dry_run:
+            from branchbench.experiment.campaign import trial_specs
+
+            points = [(p.cfg, out / p.name, trial_specs(p.cfg, sweep.variants, sweep.starts, sweep.trials))
+                      for p in sweep.points]  # fmt: skip
+            return print_dry_run(points, not resume, workers)
+
+        def on_point(i: int, point: Any, summary: Any) -> None:
+            record_history(summary, workers, point.cfg.model.cache_dir)
+            typer.echo(f"[{i}/{len(sweep.points)}] {point.name}: {summary.describe()}")
+
         summaries = run_sweep(
             sweep,
             workers=workers,
@@ -334,9 +385,7 @@ def sweep_cmd(
             address=address,
             fresh=not resume,
             progress=lambda i, point: campaign_progress(f"[{i}/{len(sweep.points)}] {point.name}"),
-            on_point=lambda i, point, s: typer.echo(
-                f"[{i}/{len(sweep.points)}] {point.name}: {s.describe()}"
-            ),
+            on_point=on_point,
         )
         typer.echo(f"{sum(s.total for s in summaries)} trials in {len(summaries)} points; wrote {out}/")
 
@@ -391,6 +440,7 @@ def report_cmd(
 config_app = typer.Typer(
     name="config",
     cls=OneLineErrors,
+    rich_markup_mode=None,
     help="Show a resolved config, or copy the packaged configs out for editing.",
     no_args_is_help=True,
 )
@@ -416,12 +466,19 @@ def config_init_cmd(
 ) -> None:
     """Copy the packaged configs (paper.toml, smoke.toml, ... and foxglove-layout.json) into DIRECTORY, to
     edit and use with --config DIRECTORY/NAME.toml (their `extends` then names the copies). Refuses to
-    overwrite: if any of the files is there already, nothing is copied."""
+    overwrite: if any of the files is there with other content, or all of them are, nothing is copied; all
+    or nothing (a copy a kill cut short is completed)."""
     with user_errors():
         from branchbench.config.packaged import copy_configs_to
 
         for p in copy_configs_to(directory):
             typer.echo(f"wrote {p}")
+
+
+app.add_typer(cache_app)
+config_app.command("keys")(config_keys_cmd)
+app.command("show")(show_cmd)
+app.command("compare")(compare_cmd)
 
 
 def main() -> None:

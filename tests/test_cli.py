@@ -23,6 +23,57 @@ def test_help_lists_commands_and_units() -> None:
         assert opt in res.output
 
 
+def _commands(group, path=()):  # noqa: ANN001, ANN202
+    """(path, click command) of every command and group below ``group``."""
+    import typer.main
+
+    group = typer.main.get_command(group) if not hasattr(group, "commands") else group
+    for name, cmd in group.commands.items():
+        yield (*path, name), cmd
+        if hasattr(cmd, "commands"):
+            yield from _commands(cmd, (*path, name))
+
+
+@pytest.mark.parametrize("columns", [80, 100])
+def test_help_is_never_cut(columns: int) -> None:
+    """Every command's --help, piped (CliRunner is not a terminal) at 80 and 100 columns: no "…", and
+    every word of every option's help is there (a cut cell loses words)."""
+    import typer.main
+
+    seen = 0
+    for path, cmd in _commands(typer.main.get_command(app)):
+        res = runner.invoke(app, [*path, "--help"], env={"COLUMNS": str(columns)}, terminal_width=columns)
+        assert res.exit_code == 0, (path, res.output)
+        assert "…" not in res.output, (path, res.output)
+        flat = " ".join(res.output.replace("│", " ").split())
+        for param in cmd.params:
+            for word in (param.help or "").split():
+                assert word in flat, (path, param.name, word)
+        seen += 1
+    assert seen >= 10
+
+
+def test_variant_options_list_every_registered_variant() -> None:
+    """plan/run-trials/sweep --help name every registered variant (a plugin's too: tests/test_variants.py
+    installs README's), and so does the error for an unknown one."""
+    from branchbench.config.variants import Variant, register, unregister
+
+    register(Variant("help-probe", "a variant of this test", False, False, False, "k", "x", ":", 150))
+    try:
+        for cmd in ("plan", "run-trials", "sweep"):
+            res = runner.invoke(app, [cmd, "--help"], env={"COLUMNS": "80"}, terminal_width=80)
+            assert res.exit_code == 0
+            flat = " ".join(res.output.replace("│", " ").split())
+            for name in ("baseline", "informed", "force-aware", "predictive", "help-probe"):
+                assert name in flat, (cmd, name)
+        res = runner.invoke(
+            app, ["plan", "--config", "smoke", "--variant", "nope", "--out", "/nonexistent/x"]
+        )
+        assert res.exit_code == 2 and "help-probe" in res.output and "predictive" in res.output
+    finally:
+        unregister("help-probe")
+
+
 @pytest.mark.parametrize(
     "text",
     ["[branch\n", "[branch]\nradius_mm = 1\n", "[branch]\nradius_m = -1\n", "[safety_map]\nsamples = 'x'\n"],
@@ -150,18 +201,24 @@ def test_flags_override_set_which_overrides_the_file(tmp_path: Path) -> None:
 
 
 def test_commands_write_only_under_their_output(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """With model.cache_dir unset, the dense-map cache goes inside each command's output directory, so the
-    working directory (here an empty one; `cd /` for a user) is left as it was."""
-    cwd = tmp_path / "cwd"
+    """With model.cache_dir unset, the dense maps go to the user cache (here BRANCHBENCH_CACHE_DIR), shared
+    by both commands: the working directory (an empty one; `cd /` for a user) is left as it was, and no
+    output directory holds a cache of its own."""
+    cwd, user_cache = tmp_path / "cwd", tmp_path / "user-cache"
     cwd.mkdir()
     monkeypatch.chdir(cwd)
+    monkeypatch.setenv("BRANCHBENCH_CACHE_DIR", str(user_cache))
     out = tmp_path / "sm"
     res = runner.invoke(app, ["safety-map", "--config", "smoke", "--samples", "3", "--out", str(out)])
     assert res.exit_code == 0, res.output
+    maps = sorted(user_cache.glob("dense_map_*.npz"))
+    assert maps
+    stamps = [p.stat().st_mtime_ns for p in maps]
     plan = tmp_path / "p" / "plan.json"
     res = runner.invoke(app, ["plan", "--config", "smoke", "--variant", "informed", "--out", str(plan)])
     assert res.exit_code == 0, res.output
     assert list(cwd.iterdir()) == []
-    assert list((out / "cache").glob("dense_map_*.npz")) and list(
-        (plan.parent / "cache").glob("dense_map_*.npz")
-    )
+    assert not (out / "cache").exists() and not (plan.parent / "cache").exists()
+    # plan read the maps safety-map solved (same settings, same files, not rewritten)
+    assert sorted(user_cache.glob("dense_map_*.npz")) == maps
+    assert [p.stat().st_mtime_ns for p in maps] == stamps

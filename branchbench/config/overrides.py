@@ -16,6 +16,7 @@ from pydantic import (
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.load import _format_validation_error
 from branchbench.errors import ConfigError
+from branchbench.io.user_cache import cache_root
 
 
 def with_overrides(
@@ -44,14 +45,18 @@ def with_overrides(
 
 
 def with_default_cache(cfg: ExperimentConfig, out_dir: Path) -> ExperimentConfig:
-    """``cfg`` with ``model.cache_dir`` set to ``out_dir/cache`` when the config leaves it unset.
+    """``cfg`` with ``model.cache_dir`` set to the user cache when the config leaves it unset.
 
-    Every command caches the dense maps inside its own output directory, so nothing outside it is written
-    (``safety-map --out X`` run from ``/`` writes only under ``X``). An explicit ``model.cache_dir`` wins.
+    The dense maps and the compiled solver go to one cache per user, shared by every command and every
+    output directory (:func:`branchbench.io.user_cache.cache_root`: ``$BRANCHBENCH_CACHE_DIR``, else the
+    platform's user cache directory); writing there is the one exception to "nothing outside ``--out``".
+    Resolving it here, once per command, records in the run's files which cache served it. An explicit
+    ``model.cache_dir`` wins. ``out_dir`` (the command's output directory) is no longer where the cache
+    goes; it stays in the signature so that every command calls this the same way.
     """
     if cfg.model.cache_dir is not None:
         return cfg
-    return with_overrides(cfg, {"model.cache_dir": str(Path(out_dir) / "cache")})
+    return with_overrides(cfg, {"model.cache_dir": str(cache_root())})
 
 
 PATH_FIELDS = tuple(
@@ -104,13 +109,36 @@ def split_values(text: str) -> list[str]:
     return [s.strip() for s in parts]
 
 
+_TOML_START = tuple("[{\"'")
+"""A value starting with one of these is meant as TOML (a list, a table, a string): it must parse as one."""
+
+
 def parse_value(text: str) -> Any:
-    """A ``--set`` value: TOML (``6.8e9``, ``true``, ``[0.4, 0.2, 0.3]``, ``"x"``), else the bare text as a
-    string (``force-aware``, ``results/x``)."""
+    """A ``--set`` value: one TOML value (``6.8e9``, ``true``, ``[0.4, 0.2, 0.3]``, ``"x"``), else the bare
+    text as a string (``force-aware``, ``results/x``).
+
+    Raises:
+        ValueError: a control character (a newline would let the value carry more TOML lines, which
+            ``config show`` would then write out live), or anything after the value (``1 # x``,
+            ``[1, 2] junk``), or text meant as TOML that does not parse (``[0.4, 0.3``).
+    """
+    bad = next((c for c in text if ord(c) < 0x20 or ord(c) == 0x7F), None)
+    if bad is not None:
+        raise ValueError(f"a control character ({bad!r}) in the value; give one value on one line")
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
+        if text.lstrip().startswith(_TOML_START):
+            raise ValueError("not one TOML value") from None
         return text
+    # A comment after the value parses, and would be dropped: inside brackets it swallows the "]".
+    try:
+        whole = tomllib.loads(f"v = [{text}]")["v"]
+    except tomllib.TOMLDecodeError:
+        whole = None
+    if repr(whole) != repr([value]):  # repr: nan is not equal to itself
+        raise ValueError("text after the value; give one TOML value")
+    return value
 
 
 def parse_set(text: str, flag: str = "--set", many: bool = False) -> SetArg:
@@ -130,7 +158,13 @@ def parse_set(text: str, flag: str = "--set", many: bool = False) -> SetArg:
         raise ConfigError(f"{flag} {text!r}: empty value")
     if len(set(texts)) != len(texts):
         raise ConfigError(f"{flag} {text!r}: a value is given twice")
-    return SetArg(key, tuple(texts), tuple(parse_value(t) for t in texts))
+    values = []
+    for t in texts:
+        try:
+            values.append(parse_value(t))
+        except ValueError as err:
+            raise ConfigError(f"{flag} {key}={t!r}: {err}") from None
+    return SetArg(key, tuple(texts), tuple(values))
 
 
 def apply_sets(cfg: ExperimentConfig, sets: list[SetArg] | tuple[SetArg, ...]) -> ExperimentConfig:

@@ -25,19 +25,28 @@ def summary_markdown(
 ) -> str:
     """summary.md: the run in brief, then each claim with its verdict and measured figures."""
     counts = {v: (int(g["success"].astype(bool).sum()), len(g)) for v, g in trials.groupby("variant")}
+    unjudged = trials["outcome"].astype(str).eq("unjudged").groupby(trials["variant"]).sum()
     lines = ["# Paper claims checked against this run", ""]
     for key, value in run_info.items():
         lines.append(f"- {key}: {value}")
     for v in ordered_variants(list(counts)):
         k, n = counts[v]
-        lines.append(f"- {v}: {n} trials, {k} successes")
+        u = int(unjudged.get(v, 0))
+        lines.append(f"- {v}: {n} trials, {k} successes" + (f", {u} unjudged" if u else ""))
+    lines += unreadable_lines(trials)
+    few = _too_few(checks, counts)
+    if few:
+        lines.append(
+            f"- **Too few trials to judge** a claim on fewer than {MIN_TRIALS_TO_JUDGE} trials of its "
+            "variant: such verdicts below are the rule's output only, not a judgement."
+        )
     lines += ["", "| claim | paper | verdict |", "|---|---|---|"]
     for c in checks:
-        lines.append(f"| {c.claim} | {c.source} | **{c.verdict}** |")
+        lines.append(f"| {c.claim} | {c.source} | **{few.get(c.key, c.verdict)}** |")
     lines.append("")
     for c in checks:
         lines += [
-            f"## {c.key}: {c.verdict}",
+            f"## {c.key}: {few.get(c.key, c.verdict)}",
             "",
             f"*Paper ({c.source}):* {c.claim}",
             "",
@@ -51,6 +60,41 @@ def summary_markdown(
     if notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(lines)
+
+
+def unreadable_lines(trials: pd.DataFrame) -> list[str]:
+    """The run-in-brief lines that count what could not be read: unreadable force samples of bags, and
+    NaN or Inf values written in a trials table (``trials.attrs["nonfinite"]``)."""
+    lines = []
+    if "unreadable_force_samples" in trials:
+        bad = pd.to_numeric(trials["unreadable_force_samples"], errors="coerce").fillna(0)
+        if bad.sum():
+            lines.append(
+                f"- unreadable force samples (NaN, Inf or implausible): {int(bad.sum())} in "
+                f"{int((bad > 0).sum())} of {len(trials)} bags"
+            )
+    nonfinite = trials.attrs.get("nonfinite") or {}
+    if nonfinite:
+        cols = ", ".join(f"{c} {k}" for c, k in sorted(nonfinite.items()))
+        lines.append(f"- NaN or Inf values in the trials table: {sum(nonfinite.values())} ({cols})")
+    return lines
+
+
+MIN_TRIALS_TO_JUDGE = 10
+"""Fewer trials of a claim's variant than this: the verdict reads "too few trials to judge"."""
+
+
+def _too_few(checks: Sequence[ClaimCheck], counts: dict[str, tuple[int, int]]) -> dict[str, str]:
+    """Verdict text of the claims whose variant has too few trials, by claim key."""
+    variant_of = {c.key: c.variant for c in paper_data.CLAIMS}
+    out = {}
+    for c in checks:
+        n = counts.get(variant_of.get(c.key, ""), (0, 0))[1]
+        if 0 < n < MIN_TRIALS_TO_JUDGE and c.verdict != "not tested":
+            out[c.key] = (
+                f"too few trials to judge: {n} of {variant_of[c.key]}; the rule alone says {c.verdict}"
+            )
+    return out
 
 
 #: Targets of a force-predicting variant (issue 9): in the calibrated config, where the planner is told the
