@@ -2,10 +2,10 @@
 # The main job: the paper's experiment end to end, from the committed lock of exact versions.
 #   1. safety map (paper Fig. 4 / Fig. 2a)                 -> results/safety-map/
 #   2. campaign on configs/paper.toml and its report       -> results/paper/ (trials.csv, run.json, report/)
-#   3. the previous, preloaded semantics for comparison    -> results/preloaded/   (configs/preloaded.toml)
+#   3. a branch of unknown stiffness (E +-30 % per trial)  -> results/unknown-stiffness/
 #   4. a stiffer, slightly variable branch                 -> results/stiff/       (configs/stiff.toml)
-#   5. a branch of unknown stiffness (E +-30 % per trial)  -> results/unknown-stiffness/
-#   6. a sweep of branch stiffness, 3.4-13.6 GPa           -> results/sweep-stiffness/
+#   5. the previous, preloaded semantics for comparison    -> results/preloaded/   (configs/preloaded.toml)
+#   6. a sweep of branch stiffness, 3.55-14.2 GPa          -> results/sweep-stiffness/
 #   7. what pointing the flower costs (load at the goal against the camera's direction)
 #                                                           -> results/calibration/camera_cost.csv
 #   8. check: the regenerated start-1 rows of results/paper/trials.csv equal the committed ones (outcomes and
@@ -27,18 +27,21 @@ MODE=--fresh
 [ "${RESUME:-0}" = "1" ] && MODE=--resume
 CACHE=(--set model.cache_dir=results/cache)  # one dense-map cache for every step (default: per output dir)
 start=$(date +%s)
-campaign() {  # config, out dir
-  $BB run-trials --config "$1" "${CACHE[@]}" $MODE ${WORKERS:+--workers "$WORKERS"}
+# The campaigns beyond the paper run EXTRA_TRIALS trials per start (default 4; their configs say 10): under
+# the paper's success rule every trial follows its plan to the end, about 12 s of simulation per trial.
+EXTRA_TRIALS=${EXTRA_TRIALS:-4}
+campaign() {  # config, out dir, [run-trials flags]
+  $BB run-trials --config "$1" "${CACHE[@]}" $MODE ${WORKERS:+--workers "$WORKERS"} "${@:3}"
   $BB report "$2"
 }
 $BB safety-map --config configs/paper.toml "${CACHE[@]}"
 campaign configs/paper.toml results/paper
 if [ "${EXTRA:-1}" = "1" ]; then
-  campaign configs/preloaded.toml results/preloaded
-  campaign configs/stiff.toml results/stiff
-  campaign configs/unknown-stiffness.toml results/unknown-stiffness
-  $BB sweep --config configs/paper.toml --set branch.youngs_modulus_pa=3.4e9,4.8e9,6.8e9,9.6e9,13.6e9 \
-    "${CACHE[@]}" --trials 3 --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
+  campaign configs/unknown-stiffness.toml results/unknown-stiffness --trials "$EXTRA_TRIALS"
+  campaign configs/stiff.toml results/stiff --trials "$EXTRA_TRIALS"
+  campaign configs/preloaded.toml results/preloaded --trials "$EXTRA_TRIALS"
+  $BB sweep --config configs/paper.toml --set branch.youngs_modulus_pa=3.55e9,5e9,7.1e9,10e9,14.2e9 \
+    "${CACHE[@]}" --trials 2 --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
   $BB report results/sweep-stiffness
   .venv/bin/python scripts/camera_cost.py --sim
 fi

@@ -105,10 +105,10 @@ def test_estimator_learns_a_branch_30_percent_stiffer(cfg: ExperimentConfig) -> 
     within 5 % of the simulated branch's EI (issue 9) at every start.
 
     The simulated branch's EI is measured, not assumed: it is the estimate after 20 cm (7-11 N of load,
-    posterior std 2 %). It comes out 6-9 % above E I: the 60-edge rod is stiffer than the continuum model
-    (the discretisation; test_fidelity holds model against simulation to 10 %), which is what a real
-    branch's departure from its nominal E looks like to the estimator. Against E I itself it is held to
-    10 %, the fidelity tolerance.
+    posterior std 2 %). The planner knows the branch only from its 3 mm scan (perception.noise_m) and its
+    gripper's tangent; it comes out 1-1.5 % above E I (the chain rod's discretisation and the scan's
+    misfit). Against E I itself it is held to 10 %, the fidelity tolerance (test_fidelity). Without the
+    gripper's tangent in the scan's fit, start 1 read 17 % low: the fit's tangent error is a load at rest.
     """
     true = with_overrides(cfg, {"branch.youngs_modulus_pa": 1.3 * cfg.branch.youngs_modulus_pa})
     nominal, branch = TrialRig(cfg), TrialRig(true)

@@ -11,7 +11,9 @@ from branchbench.config.load import load_config
 from branchbench.config.overrides import with_overrides
 from branchbench.experiment.perception import perceive_rest
 from branchbench.experiment.rig import TrialRig
-from branchbench.model.scan import fit_rest_shape, scan_centreline
+from branchbench.geometry.orientation import quat_xyzw_to_matrix
+from branchbench.model.force_model import WristForceModel
+from branchbench.model.scan import RestFit, fit_rest_shape, plane_axes, scan_centreline
 
 
 @pytest.fixture(scope="module")
@@ -68,3 +70,31 @@ def test_the_planners_get_the_scan_never_the_rod(cfg: ExperimentConfig) -> None:
     assert np.array_equal(a.perceived_rest.rest_coeffs, b.perceived_rest.rest_coeffs)
     assert not np.allclose(a.perceived_rest.rest_coeffs, st.rest.rest_coeffs)
     assert np.array_equal(perceive_rest(cfg, kits[0].model, st).rest_coeffs, a.perceived_rest.rest_coeffs)
+
+
+def test_the_grasped_tangent_leaves_the_branch_at_rest_in_the_gripper(
+    cfg: ExperimentConfig, rig: TrialRig
+) -> None:
+    """A clamping gripper knows the branch's tangent at the grasp point (its jaw axis, -x_tool). Fitted with
+    it, the perceived branch is at rest at the start: the clamped force model reads 0 there (to the
+    solver's tolerance, 1e-6 N per N m^2 of EI). Fitted without it, the tangent follows the last noisy
+    points and the model reads a load at rest: the offset that biased the online EI estimate (issue 16)."""
+    r = rig.task.start(1).rest
+    scan = scan_centreline(r.points_in_base, 0.003, np.random.default_rng(7), cfg.perception.spacing_m)
+    tangent = -quat_xyzw_to_matrix(r.quat_start_xyzw)[:, 0]
+    L = cfg.branch.grasp_arc_length_m
+    with_t = fit_rest_shape(rig.model, scan, r.base_in_base_m, r.p_start_in_base, L, tangent)
+    without = fit_rest_shape(rig.model, scan, r.base_in_base_m, r.p_start_in_base, L)
+    e_r, _ = plane_axes(r.p_start_in_base, r.base_in_base_m)
+    theta = np.arctan2(tangent[2], tangent @ e_r)
+    assert np.pi / 2 + rig.model.basis.B_one[0] @ with_t.rest_coeffs == pytest.approx(theta, abs=1e-9)
+
+    def load_at_rest(fit: RestFit) -> float:
+        fm = WristForceModel(rig.model, r.base_in_base_m, L, clamped=True, rest_coeffs=fit.rest_coeffs)
+        pred = fm.predict(r.p_start_in_base[None], r.quat_start_xyzw[None])
+        return float(np.linalg.norm(pred.force_in_sensor_over_EI) * cfg.branch.bending_stiffness_n_m2)
+
+    assert load_at_rest(with_t) < 1e-6 * cfg.branch.bending_stiffness_n_m2
+    assert load_at_rest(without) > 0.05  # N: the offset at rest that the tangent removes
+    # The tangent costs the fit little: the scan still fits to about its noise.
+    assert with_t.rms_error_m < 1.3 * 0.003

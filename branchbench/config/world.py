@@ -57,17 +57,17 @@ class BranchConfig(Section):
     )
     radius_m: float = Field(0.006, gt=0, description="Cross-section radius [m].")
     youngs_modulus_pa: float = Field(
-        6.8e9,
+        7.1e9,
         gt=0,
         description="Young's modulus E [Pa]. Calibrated (README, rule (a)): from every start the goal region "
         "holds a pose loaded at least 5 N under the 40 N bound.",
     )
     shear_modulus_pa: float = Field(
-        5.4e8,
+        5.7e8,
         gt=0,
         description="Shear modulus G of the wood [Pa]: the branch's twist stiffness G J. Wood is far from "
         "isotropic: G_LT / E_L is 0.062-0.097 for hardwoods (USDA Wood Handbook FPL-GTR-282, Table 5-1; "
-        "black cherry 0.097), against the 0.38 that E / 2(1 + nu) gives; 5.4e8 is 0.08 x 6.8 GPa.",
+        "black cherry 0.097), against the 0.38 that E / 2(1 + nu) gives; 5.7e8 is 0.08 x 7.1 GPa.",
     )
     poisson_ratio: float = Field(
         0.3,

@@ -4,7 +4,8 @@ The planners that use a rest shape (``model.rest = "start"`` and the force-predi
 here, never from the rod's compiled curve: :func:`perceive_rest` scans the branch at rest at the start
 (points every ``perception.spacing_m`` along the centreline from the base to the grasp point, each with
 Gaussian noise of ``perception.noise_m``; :func:`branchbench.model.scan.scan_centreline`) and fits the
-model's rest shape to the scan (:func:`branchbench.model.scan.fit_rest_shape`). The scan's noise comes from
+model's rest shape to the scan (:func:`branchbench.model.scan.fit_rest_shape`), with the tangent at the
+grasp point that a clamping gripper knows from its own orientation. The scan's noise comes from
 its own stream of the campaign seed and the start, so every trial from a start, in any worker, plans with
 the same perceived branch, as a robot that scans once before its trials would.
 """
@@ -15,6 +16,7 @@ import numpy as np
 
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.experiment.task import StartTask
+from branchbench.geometry.orientation import quat_xyzw_to_matrix
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.scan import RestFit, fit_rest_shape, scan_centreline
 
@@ -27,6 +29,9 @@ def perceive_rest(cfg: ExperimentConfig, model: BranchModel, start_task: StartTa
     rest = start_task.rest
     rng = np.random.default_rng((cfg.campaign.seed, SCAN_STREAM, rest.start))
     scan = scan_centreline(rest.points_in_base, cfg.perception.noise_m, rng, cfg.perception.spacing_m)
+    tangent = None  # a clamping gripper knows the branch's tangent at the grasp: its jaw axis, -x_tool
+    if cfg.perception.grasp_assumed == "clamped":
+        tangent = -quat_xyzw_to_matrix(rest.quat_start_xyzw)[:, 0]
     return fit_rest_shape(
-        model, scan, rest.base_in_base_m, rest.p_start_in_base, cfg.branch.grasp_arc_length_m
+        model, scan, rest.base_in_base_m, rest.p_start_in_base, cfg.branch.grasp_arc_length_m, tangent
     )

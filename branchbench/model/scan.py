@@ -123,9 +123,11 @@ def fit_rest_shape(
     base_in_base_m: np.ndarray,
     p_grasp_in_base: np.ndarray,
     grasp_arc_length_m: float,
+    tangent_in_base: np.ndarray | None = None,
 ) -> RestFit:
     """The rest shape in ``model``'s basis nearest the scan (least squares of point-to-curve distances),
-    clamped vertical at the base, with the grasp point at arc length L.
+    clamped vertical at the base, with the grasp point at arc length L and, when ``tangent_in_base`` is
+    given, the branch's tangent there.
 
     The curve lies in the vertical plane through the base and the grasp point: scan points off that plane
     (a real branch is 3D) are projected onto it, and their distance to it is reported apart
@@ -138,6 +140,11 @@ def fit_rest_shape(
         p_grasp_in_base: (3,) the grasp point [m]: where the gripper holds the branch (the arm's
             kinematics), not the scan's last point.
         grasp_arc_length_m: L, arc length from base to grasp point [m].
+        tangent_in_base: (3,) the branch's direction at the grasp point (base to tip), or None. A gripper
+            that holds the branch's tangent knows it from the arm's kinematics: at rest in the gripper, the
+            branch runs along the gripper's jaw axis. Without it the fitted tangent at the grasp point
+            follows the last few noisy points, and a clamped grasp then reads the difference as a load at
+            rest (a 3 mm scan gave up to 0.05 rad, enough to bias the online stiffness estimate by 17 %).
 
     Raises:
         ValueError: the scan's shape, or a grasp point out of the branch's reach.
@@ -155,11 +162,12 @@ def fit_rest_shape(
     if not L > 0 or float(np.linalg.norm(rel_p)) > L:
         raise ValueError(f"grasp point {np.round(p, 4).tolist()} is out of reach of L = {L} m")
     tip = np.array([rel_p @ e_r, rel_p[2]]) / L
+    tip_angle = None if tangent_in_base is None else _in_plane_angle(tangent_in_base, e_r)
     rel = q - base
     q_hat = np.column_stack([rel @ e_r, rel[:, 2]]) / L  # (M, 2) in the plane, L = 1
     best: _Fit | None = None
     for a0 in _starts(model, q_hat, tip):
-        fit = _gauss_newton(model.basis, a0, q_hat, tip)
+        fit = _gauss_newton(model.basis, a0, q_hat, tip, tip_angle)
         if fit.converged and (best is None or fit.cost < best.cost):
             best = fit
     if best is None:
@@ -177,6 +185,15 @@ def fit_rest_shape(
         out_of_plane_rms_m=float(np.sqrt(np.mean((rel @ e_n) ** 2))),
         scan_points=len(q),
     )
+
+
+def _in_plane_angle(t_in_base: np.ndarray, e_r: np.ndarray) -> float:
+    """The angle theta [rad] of a direction (3,) projected on the model's plane (atan2 of its vertical and
+    radial parts), as the force model reads a clamped gripper's tangent."""
+    t = np.asarray(t_in_base, dtype=float).reshape(3)
+    if not np.isfinite(t).all() or float(np.hypot(t @ e_r, t[2])) < 1e-9:
+        raise ValueError(f"tangent_in_base {np.round(t, 4).tolist()} has no direction in the model's plane")
+    return math.atan2(float(t[2]), float(t @ e_r))
 
 
 def curve_at(basis: ShapeBasis, a: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -256,27 +273,40 @@ def _evaluate(
     return at, 0.5 * float(((at.c - q) ** 2).sum()), _CurveAt(basis, a, np.ones(1))
 
 
-def _gauss_newton(basis: ShapeBasis, a0: np.ndarray, q: np.ndarray, tip: np.ndarray) -> _Fit:
+def _gauss_newton(
+    basis: ShapeBasis, a0: np.ndarray, q: np.ndarray, tip: np.ndarray, tip_angle: float | None = None
+) -> _Fit:
     """Equality-constrained Gauss-Newton from ``a0`` on the point-to-curve distances (variable projection:
     the feet are found again at every iterate), with an Armijo line search on cost + nu |end violation|_1.
 
     At an interior foot only the normal part of a point's residual depends on a to first order (the foot
     slides along the curve), so the Jacobian there is projected on the normal: the fixed point is the
     stationary point of the sum of squared distances itself (envelope theorem), not of a correspondence
-    fixed in advance.
+    fixed in advance. With ``tip_angle`` the tangent at the grasp point is one more equality, theta(1) =
+    pi/2 + B(1) a = tip_angle, linear in a.
     """
     a = np.asarray(a0, dtype=float).copy()
     m = len(a)
+    B_tip = basis.B_one[0]  # (m,) theta(1) - pi/2 = B_tip @ a
+    if tip_angle is not None:  # start on the constraint: the least change of a that meets it
+        a = a + B_tip * (tip_angle - math.pi / 2 - B_tip @ a) / (B_tip @ B_tip)
+
+    def violation(end_at: _CurveAt, a: np.ndarray) -> np.ndarray:
+        end = end_at.c[0] - tip
+        return end if tip_angle is None else np.append(end, math.pi / 2 + B_tip @ a - tip_angle)
+
     at, f, end_at = _evaluate(basis, a, q, tip)
     for _ in range(_GN_ITERATIONS):
-        e, end = at.c - q, end_at.c[0] - tip
+        e, end = at.c - q, violation(end_at, a)
         J = at.dc_da.copy()  # (M, 2, m)
         inner = (at.sigma > 0.0) & (at.sigma < 1.0)
         n = at.normal[inner]
         J[inner] = n[:, :, None] * np.einsum("jd,jdm->jm", n, J[inner])[:, None, :]
         J2, A = J.reshape(-1, m), end_at.dc_da[0]
+        if tip_angle is not None:
+            A = np.vstack([A, B_tip])
         grad = J2.T @ e.reshape(-1)
-        kkt = np.block([[J2.T @ J2, A.T], [A, np.zeros((2, 2))]])
+        kkt = np.block([[J2.T @ J2, A.T], [A, np.zeros((len(A), len(A)))]])
         sol = np.linalg.lstsq(kkt, -np.concatenate([grad, end]), rcond=None)[0]
         step, lam = sol[:m], sol[m:]
         if np.abs(step).max() < _STEP_TOL and np.abs(end).max() < _END_TOL:
@@ -286,15 +316,15 @@ def _gauss_newton(basis: ShapeBasis, a0: np.ndarray, q: np.ndarray, tip: np.ndar
         slope = min(float(grad @ step) - nu * float(np.abs(end).sum()), 0.0)  # merit's directional derivative
         alpha = 1.0
         while True:
-            at_new, f_new, end_new = _evaluate(basis, a + alpha * step, q, tip)
-            if f_new + nu * float(np.abs(end_new.c[0] - tip).sum()) <= merit + 1e-4 * alpha * slope:
+            a_new = a + alpha * step
+            at_new, f_new, end_new = _evaluate(basis, a_new, q, tip)
+            if f_new + nu * float(np.abs(violation(end_new, a_new)).sum()) <= merit + 1e-4 * alpha * slope:
                 break
             alpha *= 0.5
             if alpha < _MIN_ALPHA:  # no decrease left to find: rounding, or a failed start
                 ok = np.abs(step).max() < _ROUNDING_STEP and np.abs(end).max() < _END_TOL
                 return _Fit(a, e, f, bool(ok))
-        a = a + alpha * step
-        at, f, end_at = at_new, f_new, end_new
+        a, at, f, end_at = a_new, at_new, f_new, end_new
     return _Fit(a, at.c - q, f, False)
 
 
