@@ -319,7 +319,8 @@ def replanned_paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         )
         ax.set_xlabel("x [m]")
         ax.set_ylabel("z [m]")
-        ax.set_aspect("equal", adjustable="datalim")
+        # The zoom keeps its fixed limits (so its title's width holds): the box, not the data, adjusts.
+        ax.set_aspect("equal", adjustable="datalim" if ax is ax2 else "box")
         ax.grid(alpha=0.3)
     if len(ex):
         ax3.plot(ex[:, 0], ex[:, 1], ex[:, 2], color="black", lw=2.0, ls=":", label="followed path")
