@@ -213,9 +213,7 @@ def _write_report(
         from branchbench.report.model_vs_sim import model_vs_sim_figure
 
         paths.append(model_vs_sim_figure(trials, ctx.config, out / "model_vs_sim.png"))
-    checks = claims.check_claims(
-        trials, ctx.threshold_n, ctx.slip_force_n, ctx.threshold_mode, ctx.load_basis
-    )
+    checks = claims.check_claims(trials, ctx.threshold_n, ctx.slip_force_n, ctx.threshold_mode)
     info = {
         "source": where,
         "config": ctx.source,

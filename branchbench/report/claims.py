@@ -48,22 +48,20 @@ def check_claims(
     threshold_n: float,
     slip_force_n: float,
     threshold_mode: str,
-    load_basis: str = "",
 ) -> list[ClaimCheck]:
     """Check each claim of :data:`branchbench.report.paper_data.CLAIMS` against the trials.
+
+    What the reading is a load of (the absolute load on a branch at rest, or the change since a preloaded
+    start) the summary states once, in its header: a verdict names the peak only (issue 18).
 
     Args:
         trials: One row per trial.
         threshold_n: The run's force bound [N].
         slip_force_n: The run's slip force [N].
         threshold_mode: "per_axis" or "norm" (which peak the force claims use).
-        load_basis: What that reading is a load of (e.g. the absolute load on a branch at rest when
-            grasped, or the change since a preloaded start); stated in every force verdict.
     """
     peak = peak_column(trials, threshold_mode)
     what = "peak max-axis |F_i|" if threshold_mode != "norm" else "peak |F|"
-    if load_basis:
-        what = f"{what} ({load_basis})"
     checks = []
     for claim in paper_data.CLAIMS:
         sel = trials["variant"] == claim.variant

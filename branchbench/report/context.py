@@ -30,7 +30,7 @@ class RunContext:
         grasp_offset_m: tool0 -> grasp point along tool0 z, for poses computed from joint states [m].
         info: Run facts for the summary (seed, config digest, git revision, ...).
         source: Where the config came from ("run.json", "config", "defaults").
-        load_basis: What the force reading is a load of (stated in every force verdict).
+        load_basis: What the force reading is a load of (stated once, in the summary's header).
         config: The run's config when it is known (run.json or --config): the model figure needs it.
     """
 
