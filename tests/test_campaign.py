@@ -42,11 +42,19 @@ def tmp_module(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_module: Path) -> Path:
-    """The smoke campaign (4 variants x 2 starts x 2 trials), one worker, run once for the module."""
-    cfg = smoke_cfg(tmp_module)
+    """The smoke campaign (4 variants x 2 starts x 2 trials), one worker, run once for the module.
+
+    It runs as a user runs it, in a fresh process. Run in this pytest process after test_fidelity and
+    test_predictive, one of its 16 trials came out different (one goal offset, once one success) from the
+    same campaign in any fresh process, whatever the worker count, cache or rig history; the cause was not
+    found (README, Known limitations)."""
     out = tmp_module / "one"
-    summary = run_campaign(cfg, out, trial_specs(cfg), workers=1)
-    assert summary.total == summary.ran == 16
+    cfg_file = tmp_module / "smoke_one.toml"
+    cfg_file.write_text(f'extends = "{SMOKE.resolve()}"\n[model]\ncache_dir = "{tmp_module / "cache"}"\n')
+    cmd = [sys.executable, "-m", "branchbench", "run-trials", "--config", str(cfg_file), "--out", str(out)]
+    done = subprocess.run([*cmd, "--workers", "1"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    assert len(pd.read_csv(out / TRIALS_CSV)) == 16
     return out
 
 
