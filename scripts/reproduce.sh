@@ -12,7 +12,7 @@
 #      replans exactly, numbers to the 10 % measured between two machines; timing columns aside)
 # Creates .venv when absent and installs scripts/requirements-lock.txt into it (exact versions), then the
 # package without dependencies. RESUME=1 resumes interrupted campaigns instead of starting afresh;
-# WORKERS=N sets the worker count (default: all cores); EXTRA=0 runs only steps 1, 2 and 8.
+# WORKERS=N sets the worker count (default: all cores); EXTRA=0 runs only steps 1, 2 and 8 (about 40 min).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -27,9 +27,12 @@ MODE=--fresh
 [ "${RESUME:-0}" = "1" ] && MODE=--resume
 CACHE=(--set model.cache_dir=results/cache)  # one dense-map cache for every step (default: per output dir)
 start=$(date +%s)
-# The campaigns beyond the paper run EXTRA_TRIALS trials per start (default 4; their configs say 10): under
-# the paper's success rule every trial follows its plan to the end, about 12 s of simulation per trial.
-EXTRA_TRIALS=${EXTRA_TRIALS:-4}
+# The campaigns beyond the paper run EXTRA_TRIALS trials per start (default 2; their configs say 10), and
+# the sweep SWEEP_TRIALS (default 1): under the paper's success rule every trial follows its plan to the end,
+# about 12 s of simulation per trial, and a force-aware trial that replans 200 times takes minutes. At these
+# defaults the whole script takes about 75 min on 2 cores; raise them for tighter intervals.
+EXTRA_TRIALS=${EXTRA_TRIALS:-2}
+SWEEP_TRIALS=${SWEEP_TRIALS:-1}
 campaign() {  # config, out dir, [run-trials flags]
   $BB run-trials --config "$1" "${CACHE[@]}" $MODE ${WORKERS:+--workers "$WORKERS"} "${@:3}"
   $BB report "$2"
@@ -41,7 +44,7 @@ if [ "${EXTRA:-1}" = "1" ]; then
   campaign configs/stiff.toml results/stiff --trials "$EXTRA_TRIALS"
   campaign configs/preloaded.toml results/preloaded --trials "$EXTRA_TRIALS"
   $BB sweep --config configs/paper.toml --set branch.youngs_modulus_pa=3.55e9,5e9,7.1e9,10e9,14.2e9 \
-    "${CACHE[@]}" --trials 2 --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
+    "${CACHE[@]}" --trials "$SWEEP_TRIALS" --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
   $BB report results/sweep-stiffness
   .venv/bin/python scripts/camera_cost.py --sim
 fi
