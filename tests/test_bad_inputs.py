@@ -583,7 +583,8 @@ def test_a_branch_too_thin_for_mujoco_is_one_line(tmp_path: Path, good_plan: Pat
         "execute", "--plan", good_plan, "--config", SMOKE, "--set", "branch.radius_m=1e-12",
         "--out", tmp_path / "ex",
     )  # fmt: skip
-    assert_one_line(res, 5, "the scene does not compile in MuJoCo", "branch.*")
+    # the branch model's solver may be compiled (progress lines) before the scene is refused
+    assert_one_line(res, 5, "the scene does not compile in MuJoCo", "branch.*", progress_ok=True)
 
 
 # --- plugins --------------------------------------------------------------------------------------

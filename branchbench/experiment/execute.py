@@ -94,20 +94,6 @@ def _lock_out(out_dir: Path, video_path: Path | None) -> RunLock:
     return lock
 
 
-def _compiled(build: Any) -> Any:
-    """``build()``, with MuJoCo's refusal of the scene (an XML error: a branch too thin or too light to
-    have a mass, say) as one line naming the values to change."""
-    try:
-        return build()
-    except ValueError as err:
-        if "XML Error" not in str(err):
-            raise
-        raise SimulationError(
-            f"the scene does not compile in MuJoCo ({' '.join(str(err).split())}); check the branch.* "
-            "and scene.* values of the config"
-        ) from None
-
-
 def execute_plan(
     cfg: ExperimentConfig,
     plan: PlanFile,
@@ -154,7 +140,7 @@ def _execute_open_loop(
 
     wall0 = time.perf_counter()
     rig = TrialRig(cfg, variant_names=())  # open loop: no planner, only the simulated branch
-    sim = _compiled(lambda: rig.simulation(rig.start_task(start_index, None if start_index else start)))
+    sim = rig.simulation(rig.start_task(start_index, None if start_index else start))
     mcap_path = out_dir / "trial.mcap"
     with atomic_path(mcap_path) as tmp, TrialLog(tmp) as log:
         log.write_metadata("config", {"digest": cfg.digest(), "seed": str(seed)})
@@ -325,7 +311,7 @@ def _execute_closed_loop(
     rig = TrialRig(cfg, variant_names=(variant,))
     start_task = rig.start_task(start_index, None if start_index else start)
     kit = rig.kit(start_task)
-    sim = _compiled(lambda: rig.simulation(start_task))
+    sim = rig.simulation(start_task)
     spec = TrialSpec(variant, start_index or 0, 1, seed)
     mcap_path = out_dir / "trial.mcap"
     with atomic_path(mcap_path) as tmp, TrialLog(tmp) as log:

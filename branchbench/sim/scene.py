@@ -213,15 +213,18 @@ def build_scene(cfg: ExperimentConfig, rest_vertices_in_base: np.ndarray | None 
         SimulationError: the model does not compile.
     """
     robot = build_robot_spec(cfg.scene)
-    branch = build_branch_spec(cfg.branch, cfg.scene, rest_vertices_in_base)
     geo = branch_geometry(cfg.branch)
-    frame = robot.worldbody.add_frame()
-    robot.attach(branch, frame=frame, prefix=BRANCH_PREFIX)
-    _add_grasp_equalities(robot, cfg.scene.constraint_timeconst_s)
-    try:
+    try:  # MuJoCo's refusal (a branch too thin or too light to have a mass, say) names the values to change
+        branch = build_branch_spec(cfg.branch, cfg.scene, rest_vertices_in_base)
+        frame = robot.worldbody.add_frame()
+        robot.attach(branch, frame=frame, prefix=BRANCH_PREFIX)
+        _add_grasp_equalities(robot, cfg.scene.constraint_timeconst_s)
         model = robot.compile()
     except ValueError as err:
-        raise SimulationError(f"scene does not compile: {err}") from None
+        raise SimulationError(
+            f"the scene does not compile in MuJoCo ({' '.join(str(err).split())}); check the branch.* "
+            "and scene.* values of the config"
+        ) from None
     ids = _resolve_ids(model, geo)
     # The branch's grasp site is moved onto the gripper's when the grasp closes (Simulation): its frame
     # must be read from site_pos / site_quat, not taken for its body's.
