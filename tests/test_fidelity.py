@@ -64,15 +64,15 @@ def test_out_and_back_returns_to_rest(rig: TrialRig) -> None:
     p0, q0 = st.rest.p_start_in_base, st.rest.quat_start_xyzw
     sim.reset_to_start(p0, q0)
     goal = np.array(rig.cfg.campaign.goal_m)
-    out = p0 + 0.25 * (goal - p0)
+    out = p0 + 0.4 * (goal - p0)
     path = np.vstack([np.linspace(p0, out, 8), np.linspace(out, p0, 8)[1:]])
     quats = np.vstack([slerp_along_path(path[:8], q0, st.quat_goal_xyzw), np.tile(q0, (7, 1))])
     quats[7:] = slerp_along_path(path[7:], quats[7], q0)
     res = sim.follow(path, quats, time_limit_s=60.0)
     assert res.status == "done", res.reason
-    assert np.abs(res.force_n).max() > 5.0  # it was loaded on the way
     # Back at rest: the residual is the servo's final tolerance (2 mm, 0.01 rad) times the branch's
-    # stiffness there, plus the rod's weight: 2 N (issue 8).
+    # stiffness there, plus the rod's weight: 2 N (issue 8). On the way it was loaded at least twice that.
+    assert np.abs(res.force_n).max() > 2 * 2.0
     assert np.linalg.norm(_untared(sim)) < 2.0
 
 

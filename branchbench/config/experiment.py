@@ -12,17 +12,17 @@ from pydantic import (
 
 from branchbench.config.section_base import Section
 from branchbench.config.sections import (
-    BranchConfig,
     CampaignConfig,
     ModelConfig,
+    PerceptionConfig,
     PlannerConfig,
     PredictiveConfig,
     SafetyMapConfig,
-    SceneConfig,
     SensingConfig,
     ServoConfig,
     TaskConfig,
 )
+from branchbench.config.world import BranchConfig, SceneConfig
 
 
 class ExperimentConfig(Section):
@@ -36,6 +36,7 @@ class ExperimentConfig(Section):
     servo: ServoConfig = ServoConfig()
     sensing: SensingConfig = SensingConfig()
     predictive: PredictiveConfig = PredictiveConfig()
+    perception: PerceptionConfig = PerceptionConfig()
     task: TaskConfig = TaskConfig()
     campaign: CampaignConfig = CampaignConfig()
 
@@ -45,6 +46,11 @@ class ExperimentConfig(Section):
             raise ValueError(
                 f"task.flower_arc_m ({self.task.flower_arc_m} m) lies beyond the branch's free tip "
                 f"(branch.tip_length_m = {self.branch.tip_length_m} m)"
+            )
+        if self.branch.moved_pot_shape_start > len(self.campaign.starts_m):
+            raise ValueError(
+                f"branch.moved_pot_shape_start = {self.branch.moved_pot_shape_start}, but campaign.starts_m "
+                f"has {len(self.campaign.starts_m)} starts"
             )
         self._check_predictive()
         return self

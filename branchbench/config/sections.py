@@ -42,97 +42,6 @@ MAX_EXIT_GRID_POINTS = 5_000_000
 VARIANTS: tuple[str, ...] = ("baseline", "informed", "force-aware", "predictive")
 
 
-class SceneConfig(Section):
-    """The simulated world: robot mount, branch base, physics step."""
-
-    branch_base_in_base_m: Vec3 = Field(
-        (1.1, 0.7, -1.0),
-        description="Clamped base of the branch in the robot base frame [m]. Calibrated with the arc length "
-        "(README, calibration): the plant stands on the floor behind the starts, so that every start and the "
-        "goal are in the model's safe zone and the branch swings little about its base between them.",
-    )
-    timestep_s: float = Field(0.002, ge=1e-5, le=0.01, description="MuJoCo physics step [s].")
-    gravity_m_s2: float = Field(9.81, ge=0, description="Gravity magnitude, along -z [m/s^2].")
-    joint_kp_nm_rad: tuple[float, float, float, float, float, float] = Field(
-        (20000.0, 20000.0, 10000.0, 3000.0, 3000.0, 2000.0),
-        description="Position actuator stiffness per UR5 joint [N m/rad] (torque clipped to URDF effort).",
-    )
-    joint_dampratio: float = Field(1.0, gt=0, description="Position actuator damping ratio [-].")
-    joint_armature_kg_m2: float = Field(
-        0.1, ge=0, description="Joint armature (reflected rotor inertia) added to every arm joint [kg m^2]."
-    )
-    gripper_mass_kg: float = Field(1.2, gt=0, description="Mass of FT300 + gripper below the sensor [kg].")
-    grasp_offset_m: float = Field(
-        0.15, gt=0, description="Distance from tool0 (sensor flange) to the grasp point along tool0 z [m]."
-    )
-    constraint_timeconst_s: float = Field(
-        1e-4,
-        gt=0,
-        description="solref time constant of the rod's edge equality and of the grasp connects [s]; the "
-        "default 0.02 lets the light rod stretch ~15% under load.",
-    )
-    ik_seed_q_rad: tuple[float, float, float, float, float, float] = Field(
-        (0.0, -1.2, 1.6, -0.4, 1.5708, 0.0),
-        description="Joint vector from which start IK begins (elbow up, wrist pointing forward) [rad].",
-    )
-
-
-class BranchConfig(Section):
-    """The elastic branch (a MuJoCo 1D flexcomp rod)."""
-
-    grasp_arc_length_m: float = Field(
-        2.0, gt=0, description="Arc length L from the clamped base to the grasp point [m]."
-    )
-    tip_length_m: float = Field(
-        0.10, ge=0, description="Free length of branch beyond the grasp point [m] (carries the flower)."
-    )
-    radius_m: float = Field(0.006, gt=0, description="Cross-section radius [m].")
-    youngs_modulus_pa: float = Field(
-        6.8e9,
-        gt=0,
-        description="Young's modulus E [Pa]. Calibrated (README, rule (a)): from every start the goal region "
-        "holds a pose loaded at least 5 N under the 40 N bound.",
-    )
-    poisson_ratio: float = Field(0.3, gt=-1, lt=0.5, description="Poisson ratio (sets the twist stiffness).")
-    density_kg_m3: float = Field(700.0, gt=0, description="Wood density [kg/m^3].")
-    damping: float = Field(
-        0.05, ge=0, description="Rod elastic damping (MuJoCo flex elasticity damping) [s]."
-    )
-    segments: int = Field(
-        60,
-        ge=4,
-        le=200,
-        description="Number of rod edges between base and grasp point (60: the simulated tip force is within "
-        "8 % of the continuum model's at the goal's 94 % extension; 20 edges give 44 %).",
-    )
-    rest_shape: Literal["start", "straight"] = Field(
-        "start",
-        description="Stress-free shape of the rod: 'start' (the geometric model's shape at the trial's "
-        "start: the branch is grasped in its natural pose, unloaded, so each start is its own natural "
-        "branch; one compiled model per start) or 'straight' (a straight vertical rod placed, preloaded, on "
-        "the model's shape at the start).",
-    )
-    grasp: Literal["ball", "clamped"] = Field(
-        "clamped",
-        description="Grasp constraint: 'clamped' (three connects: the gripper holds the branch's position "
-        "and tangent, like the paper's Robotiq gripper, so the wrist feels torque) or 'ball' (one connect, "
-        "the branch may pivot in the fingers).",
-    )
-    slip_force_n: float = Field(
-        100.0, gt=0, description="Grasp force above which the branch slips out of the gripper [N]."
-    )
-    slip_record_s: float = Field(
-        0.5, ge=0, description="Simulated time recorded after a slip, arm holding still (force drop) [s]."
-    )
-
-    @property
-    def bending_stiffness_n_m2(self) -> float:
-        """EI of a solid circular section [N m^2]."""
-        import math
-
-        return self.youngs_modulus_pa * math.pi * self.radius_m**4 / 4.0
-
-
 class ModelConfig(Section):
     """The geometric (minimum bending energy) branch model."""
 
@@ -217,9 +126,10 @@ class PlannerConfig(Section):
         "servo's final tolerance cannot carry the grasp point out of the goal region.",
     )
     finish_at_goal_center: bool = Field(
-        True,
+        False,
         description="Append the goal centre to the path when the straight segment from the first node in the "
-        "goal region to it is feasible (the paper's code stops at the region's edge).",
+        "goal region to it is feasible. False (default): the path ends at its first node inside the region, "
+        "as the paper's code ends it.",
     )
     exit_grid_m: float = Field(
         0.02,
@@ -394,12 +304,40 @@ class TaskConfig(Section):
     camera_distance_m: float = Field(
         0.5, gt=0, description="Distance of the placed camera from the mean flower position at the goal [m]."
     )
+    flower_turn_deg: float = Field(
+        20.0,
+        ge=0,
+        le=90,
+        description="How far the placed camera is turned, about the vertical through the mean flower, from "
+        "where the flowers of the natural goal poses face [deg]: at the goal the gripper turns the flower "
+        "this much from the branch's natural orientation (by rolling, bending or both: the smallest "
+        "rotation), so the task costs twist and load.",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> TaskConfig:
         if sum(c * c for c in self.flower_normal_in_tool) < 1e-12:
             raise ValueError("flower_normal_in_tool must not be zero")
         return self
+
+
+class PerceptionConfig(Section):
+    """What the planners see of the branch: a scan of its rest centreline, never the simulated rod."""
+
+    noise_m: float = Field(
+        0.003,
+        ge=0,
+        le=0.1,
+        description="Standard deviation of each scanned centreline point [m] (an RGB-D camera at about 1 m).",
+    )
+    spacing_m: float = Field(
+        0.02, ge=1e-3, le=0.5, description="Spacing of the scanned points along the centreline [m]."
+    )
+    grasp_assumed: Literal["clamped", "ball"] = Field(
+        "clamped",
+        description="The grasp the planners' force models assume (the robot's gripper design), whatever "
+        "branch.grasp simulates.",
+    )
 
 
 class CampaignConfig(Section):
@@ -435,8 +373,25 @@ class CampaignConfig(Section):
         400.0,
         gt=0,
         le=86_400,
-        description="Trial time limit [s]: simulated motion plus planning compute time (the real robot "
-        "waited for its planner).",
+        description="Trial time limit [s]: simulated motion plus planning compute (the real robot waited "
+        "for its planner), the compute counted as planning_time_per_iteration_s per RRT* iteration so that "
+        "the same inputs give the same rows on any machine, busy or not.",
+    )
+    planning_time_per_iteration_s: float = Field(
+        2.5e-4,
+        ge=0,
+        le=1.0,
+        description="Planning compute that the time limit counts per RRT* iteration [s] (every search of a "
+        "plan, a given-up one included): the median CPU time per iteration of 60 first plans from the five "
+        "starts on the developers' machine (README, Trials). The wall time is recorded apart "
+        "(planning_time_s).",
+    )
+    stop_on_entry: bool = Field(
+        False,
+        description="Stop the arm the moment the grasp point enters the goal region and call that a "
+        "success (an earlier, wrong reading of the paper's rule). False, the paper's: every plan is followed "
+        "to its last waypoint, and the trial succeeds when the settled grasp point ends within R of the "
+        "goal, the branch held, within the time limit.",
     )
     settle_s: float = Field(0.3, ge=0, description="Settle time at the start before taring [s].")
     max_replans: int | None = Field(
@@ -449,6 +404,11 @@ class CampaignConfig(Section):
     seed: int = Field(2025, ge=0, lt=2**63, description="Campaign seed; every trial seed derives from it.")
     youngs_modulus_jitter: float = Field(
         0.0, ge=0, lt=1, description="Per-trial relative jitter of E (uniform +-fraction)."
+    )
+    goal_oracle: bool = Field(
+        False,
+        description="Record per trial the simulation's least goal-region load at the trial's E "
+        "(goal_least_load_n; a rig-side probe the planners never see), to judge which trials were feasible.",
     )
     out_dir: Path = Field(Path("results/paper"), description="Campaign output directory.")
 

@@ -87,7 +87,7 @@ def dry_run(
     rig = TrialRig(cfg, model=BranchModel(cfg.model, compiled=False), variant_names=names)  # compiles nothing
     maps: dict[str, tuple[str, bool, Path]] = {}
     if rig.task_error is None:
-        for rest in map_rests(cfg, rig.task, names):
+        for rest in map_rests(cfg, rig.model, rig.task, names):
             path = dense_map_path(cfg.model, rest)
             maps.setdefault(model_key(cfg.model, rest), (model_key(cfg.model, rest), path.is_file(), path))
     workers = workers or os.cpu_count() or 1

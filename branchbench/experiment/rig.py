@@ -17,6 +17,7 @@ variant's planner, the task and a fresh predictor as arguments, and never calls 
 
 from __future__ import annotations
 
+import dataclasses
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -25,11 +26,14 @@ import numpy as np
 
 from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
+from branchbench.config.variants import Variant
 from branchbench.errors import BranchbenchError, NoPlanError
-from branchbench.experiment.task import StartTask, TaskGeometry, build_task, start_task_at
+from branchbench.experiment.goal_oracle import least_level_at, settled_goal_forces
+from branchbench.experiment.perception import perceive_rest
+from branchbench.experiment.task import StartTask, TaskGeometry, build_task, config_at, start_task_at
 from branchbench.experiment.trial import run_trial
 from branchbench.experiment.trial_result import TrialResult, unstarted_result
-from branchbench.experiment.trial_spec import TrialSpec, jittered_config, trial_streams
+from branchbench.experiment.trial_spec import TrialSpec, jittered_config, trial_streams, with_youngs_modulus
 from branchbench.io.log_writer import TrialLog
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.force_field import ForceField
@@ -40,11 +44,12 @@ from branchbench.model.safety_map import (
     load_or_build_safety_map,
     model_key,
 )
+from branchbench.model.scan import RestFit
 from branchbench.planning.planner import Planner
 from branchbench.planning.predictive import Predictor
 from branchbench.planning.task_field import TaskField
+from branchbench.sim.branch_rod import branch_geometry, rod_vertices_on_curve
 from branchbench.sim.ros_scene import SceneFrames
-from branchbench.sim.scene import branch_geometry, rod_vertices_on_curve
 from branchbench.sim.simulation import Simulation
 from branchbench.sim.viewer import Viewer
 
@@ -64,6 +69,9 @@ class StartKit:
         task_field: The predictive planner's orientation policy and predicted force (None when no variant
             predicts force).
         rest_vertices_in_base: The rod's compiled stress-free shape (n_vertices, 3) [m]; None: straight.
+            The simulation's, never the planners'.
+        perceived_rest: The rest shape the planners believe, fitted to a scan (None when no planner uses
+            one): :func:`branchbench.experiment.perception.perceive_rest`.
     """
 
     start_task: StartTask
@@ -72,6 +80,7 @@ class StartKit:
     wrist_model: WristForceModel
     task_field: TaskField | None
     rest_vertices_in_base: np.ndarray | None
+    perceived_rest: RestFit | None = None
 
     def predictor(self, cfg: ExperimentConfig) -> Predictor:
         """A fresh predictive-planner state for one trial (``cfg``'s nominal EI as its prior)."""
@@ -95,11 +104,13 @@ def build_start_kit(
     """
     kinds = [variants.get(v) for v in variant_names]
     base = np.array(cfg.scene.branch_base_in_base_m)
+    perceived = perceive_rest(cfg, model, start_task) if _uses_rest(cfg, kinds) else None
+    seen = None if perceived is None else perceived.rest_coeffs
     smap = None
     if any(k.zone_aware for k in kinds):
         smap = shared_map if cfg.model.rest != "start" else None
         if smap is None:
-            rest = start_task.rest.rest_coeffs if cfg.model.rest == "start" else None
+            rest = seen if cfg.model.rest == "start" else None
             smap = load_or_build_safety_map(
                 cfg.model, cfg.branch.grasp_arc_length_m, base, model=model, rest=rest
             )
@@ -111,18 +122,32 @@ def build_start_kit(
         model,
         base,
         cfg.branch.grasp_arc_length_m,
-        clamped=cfg.branch.grasp == "clamped",
-        rest_coeffs=start_task.rest.rest_coeffs if cfg.branch.rest_shape == "start" else None,
+        clamped=cfg.perception.grasp_assumed == "clamped",
+        rest_coeffs=seen if cfg.branch.rest_shape == "start" else None,
     )
-    field = _task_field(cfg, model, start_task, wrist) if any(k.predicts_force for k in kinds) else None
-    return StartKit(start_task, planners, smap, wrist, field, rest_vertices_for(cfg, start_task))
+    field = None
+    if any(k.predicts_force for k in kinds):
+        field = _task_field(cfg, model, start_task, wrist, seen)
+    vertices = rest_vertices_for(cfg, start_task)
+    return StartKit(start_task, planners, smap, wrist, field, vertices, perceived)
+
+
+def _uses_rest(cfg: ExperimentConfig, kinds: Sequence[Variant]) -> bool:
+    """Does a planner of ``kinds`` use the branch's rest shape (and so scan it)?"""
+    zone_rest = cfg.model.rest == "start" and any(k.zone_aware for k in kinds)
+    return zone_rest or any(k.predicts_force for k in kinds)
 
 
 def _task_field(
-    cfg: ExperimentConfig, model: BranchModel, start_task: StartTask, wrist: WristForceModel
+    cfg: ExperimentConfig,
+    model: BranchModel,
+    start_task: StartTask,
+    wrist: WristForceModel,
+    rest: np.ndarray | None,
 ) -> TaskField:
-    """The predicted wrist force over the workspace for a start's natural branch, and the orientations."""
-    dense = load_or_build_dense_map(model, rest=start_task.rest.rest_coeffs)
+    """The predicted wrist force over the workspace for a start's perceived branch (``rest``: its
+    reduced coefficients), and the orientations."""
+    dense = load_or_build_dense_map(model, rest=rest)
     field = ForceField(
         dense,
         model,
@@ -140,16 +165,18 @@ def _task_field(
 
 
 def map_rests(
-    cfg: ExperimentConfig, task: TaskGeometry, variant_names: Sequence[str]
+    cfg: ExperimentConfig, model: BranchModel, task: TaskGeometry, variant_names: Sequence[str]
 ) -> list[np.ndarray | None]:
     """The rest shapes (reduced model coefficients; None: straight) whose dense maps the trials of
     ``variant_names`` read: the zone-aware planners' safety maps and the force-predicting planners' fields."""
     kinds = [variants.get(v) for v in variant_names]
+    uses = _uses_rest(cfg, kinds)
+    seen = [perceive_rest(cfg, model, st).rest_coeffs for st in task.starts] if uses else []
     rests: list[np.ndarray | None] = []
     if any(k.zone_aware for k in kinds):
-        rests += [st.rest.rest_coeffs for st in task.starts] if cfg.model.rest == "start" else [None]
+        rests += seen if cfg.model.rest == "start" else [None]
     if any(k.predicts_force for k in kinds):
-        rests += [st.rest.rest_coeffs for st in task.starts]
+        rests += seen
     return rests
 
 
@@ -159,7 +186,7 @@ def prebuild_dense_maps(rig: TrialRig) -> list[str]:
     if rig.task_error is not None:
         return []
     keys: dict[str, None] = {}
-    for rest in map_rests(rig.cfg, rig.task, rig.variant_names):
+    for rest in map_rests(rig.cfg, rig.model, rig.task, rig.variant_names):
         load_or_build_dense_map(rig.model, rest=rest)
         keys[model_key(rig.cfg.model, rest)] = None
     return list(keys)
@@ -204,6 +231,7 @@ class TrialRig:
         self._shared_map: SafetyMap | None = None
         self._kits: dict[tuple[float, ...], StartKit] = {}
         self._sims: OrderedDict[tuple[tuple[float, ...], float], Simulation] = OrderedDict()
+        self._goal_loads: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # the oracle's, per start
 
     @property
     def task(self) -> TaskGeometry:
@@ -225,9 +253,9 @@ class TrialRig:
         """What the trials from a start share (built on the start's first trial, then reused)."""
         key = tuple(np.round(start_task.rest.p_start_in_base, 9))
         if key not in self._kits:
-            self._kits[key] = build_start_kit(
-                self.cfg, self.model, start_task, self.variant_names, self._straight_map()
-            )
+            cfg = config_at(self.cfg, start_task)
+            shared = self._straight_map() if cfg is self.cfg else None  # another base: its own lookup
+            self._kits[key] = build_start_kit(cfg, self.model, start_task, self.variant_names, shared)
         return self._kits[key]
 
     def _straight_map(self) -> SafetyMap | None:
@@ -244,12 +272,9 @@ class TrialRig:
 
     def simulation(self, start_task: StartTask, cfg: ExperimentConfig | None = None) -> Simulation:
         """A compiled simulation of the branch of a start (``cfg``: a jittered copy of the rig's config)."""
-        tcfg = cfg or self.cfg
-        where = (
-            tuple(np.round(start_task.rest.p_start_in_base, 9))
-            if self.cfg.branch.rest_shape == "start"
-            else ()
-        )
+        tcfg = config_at(cfg or self.cfg, start_task)
+        own = self.cfg.branch.rest_shape == "start" or tcfg.scene != self.cfg.scene
+        where = tuple(np.round(start_task.rest.p_start_in_base, 9)) if own else ()
         key = (where, tcfg.branch.youngs_modulus_pa)
         if key not in self._sims:
             if len(self._sims) >= _MAX_SIMULATIONS:
@@ -265,7 +290,7 @@ class TrialRig:
         goal = np.array(self.cfg.campaign.goal_m)
         camera = self.task.camera_in_base_m
         frames = SceneFrames.from_config(
-            self.cfg, sim.kin, camera_in_base_m=camera, camera_direction_in_base=goal - camera
+            sim.cfg, sim.kin, camera_in_base_m=camera, camera_direction_in_base=goal - camera
         )
         return Viewer(
             frames,
@@ -284,11 +309,30 @@ class TrialRig:
                 self.cfg, spec, outcome, reason + ("" if outcome == "no-plan" else str(self.task_error))
             )
         branch_rng, _, _ = trial_streams(spec)
-        tcfg = jittered_config(self.cfg, branch_rng)
         start_task = self.task.start(spec.start)
+        tcfg = jittered_config(config_at(self.cfg, start_task), branch_rng)
         kit = self.kit(start_task)
         sim = self.simulation(start_task, tcfg)
         predictor = kit.predictor(self.cfg) if variants.get(spec.variant).predicts_force else None
         if spec.variant not in kit.planners:
             raise ValueError(f"trial {spec.key}: this rig was built for {', '.join(self.variant_names)}")
-        return run_trial(tcfg, spec, sim, kit.planners[spec.variant], self.task, log, predictor)
+        result = run_trial(tcfg, spec, sim, kit.planners[spec.variant], self.task, log, predictor)
+        if not self.cfg.campaign.goal_oracle:
+            return result
+        scale = tcfg.branch.youngs_modulus_pa / self.cfg.branch.youngs_modulus_pa
+        nominal, double = self.goal_forces(start_task)
+        least = least_level_at(nominal, double, scale, self.cfg.sensing.threshold_mode)
+        return dataclasses.replace(result, goal_least_load_n=least)
+
+    def goal_forces(self, start_task: StartTask) -> tuple[np.ndarray, np.ndarray]:
+        """The oracle's settled forces at a start's probed goal poses, at the nominal E and twice it, each
+        (k, 3) [N] (probed once per start; :mod:`branchbench.experiment.goal_oracle`)."""
+        key = start_task.rest.start
+        if key not in self._goal_loads:
+            cfg = config_at(self.cfg, start_task)
+            double = with_youngs_modulus(cfg, 2.0 * cfg.branch.youngs_modulus_pa)
+            self._goal_loads[key] = (
+                settled_goal_forces(cfg, self.model, self.simulation(start_task), start_task),
+                settled_goal_forces(double, self.model, self.simulation(start_task, double), start_task),
+            )
+        return self._goal_loads[key]
