@@ -139,6 +139,14 @@ def compare_cmd(
     variant: Annotated[
         str, typer.Option("--variant", help="Variant label for bags that name none (e.g. force-aware).")
     ] = "unknown",
+    paired: Annotated[
+        bool,
+        typer.Option(
+            "--paired",
+            help="Cut both runs to their shared (variant, start, trial) trials and give B - A as the mean "
+            "per-pair difference (two campaigns of one seed share their trials' seeds).",
+        ),
+    ] = False,
 ) -> None:
     """Compare two runs: Table I's metrics side by side per variant with 95 % intervals and the difference
     B - A (compare.md, compare.csv), and the force traces of matching (variant, start, trial) pairs
@@ -146,5 +154,5 @@ def compare_cmd(
     with user_errors():
         from branchbench.report.compare import compare_runs
 
-        for p in compare_runs(a, b, out, default_variant=variant):
+        for p in compare_runs(a, b, out, default_variant=variant, paired=paired):
             typer.echo(f"wrote {p}")

@@ -72,3 +72,33 @@ def test_cli_and_a_run_without_shared_variants(runs: tuple[Path, Path], tmp_path
     df.to_csv(c / "trials.csv", index=False)
     assert_one_line(invoke("compare", a, c, "--out", tmp_path / "p"), 2, "share no variant", "robot")
     assert_one_line(invoke("compare", a, tmp_path / "nowhere"), 2, "run directory not found")
+
+
+def test_paired_cuts_to_shared_trials_and_differences_pairs(tmp_path: Path) -> None:
+    """B has trials 0 and 1 of A, each force-aware peak 5 N higher, rows shuffled; A's trial 2 peaks
+    100 N higher still. Paired, B - A is exactly 5 N (every pair differs by 5, so a zero-width
+    interval) over 2 pairs; unpaired, A's extra trial drags the difference of means far from it."""
+    a = _make_run(tmp_path / "a", starts=(1,), trials=3)
+    df = pd.read_csv(a / "trials.csv")
+    df.loc[df["trial"] == 2, "peak_fx_n"] += 100.0
+    df.to_csv(a / "trials.csv", index=False)
+    b = tmp_path / "b"
+    shutil.copytree(a, b)
+    db = df[df["trial"] < 2].copy()
+    db.loc[db["variant"] == "force-aware", "peak_fx_n"] += 5.0
+    db.sample(frac=1.0, random_state=0).to_csv(b / "trials.csv", index=False)
+    compare_runs(a, b, tmp_path / "paired", paired=True)
+    compare_runs(a, b, tmp_path / "unpaired")
+    tp = pd.read_csv(tmp_path / "paired" / "compare.csv").set_index(["variant", "metric"])
+    tu = pd.read_csv(tmp_path / "unpaired" / "compare.csv").set_index(["variant", "metric"])
+    peak = tp.loc[("force-aware", "peak force")]
+    assert peak["n_a"] == 2 and peak["n_b"] == 2
+    assert peak["b_minus_a"] == pytest.approx(5.0, abs=1e-9)
+    assert peak["diff_low"] == pytest.approx(5.0, abs=1e-9) and peak["diff_high"] == pytest.approx(
+        5.0, abs=1e-9
+    )
+    assert tp.loc[("baseline", "peak force"), "b_minus_a"] == pytest.approx(0.0, abs=1e-9)
+    assert tu.loc[("force-aware", "peak force"), "b_minus_a"] < -20.0
+    assert "Paired: both runs cut" in (tmp_path / "paired" / "compare.md").read_text()
+    res = invoke("compare", a, b, "--paired", "--out", tmp_path / "cli")
+    assert res.exit_code == 0 and (tmp_path / "cli" / "compare.md").is_file()

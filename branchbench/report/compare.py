@@ -13,6 +13,13 @@ Writes into the output directory:
 
 A variant in only one of the two runs is listed in compare.md as unmatched. The runs are read as
 ``branchbench report`` reads them (:func:`branchbench.report.build.trials_of_run`).
+
+Paired (``--paired``): both runs are first cut to the (variant, start, trial) keys they share, as two
+campaigns of one seed share their trials' seeds, and each metric's difference is the mean of the per-pair
+differences B - A, +- 1.96 of its standard error (over the pairs where both values exist; for the goal
+offset, where both trials succeeded). That cancels what the pair shares (start, seed, RRT* draws) and
+leaves what the two configs change. The success rate's difference keeps Newcombe's interval, which
+ignores the pairing and so is the wider one.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from branchbench.report.table_i import ordered_variants
 from branchbench.report.wilson import WILSON_Z, wilson_interval
 
 MAX_PAIRS = 6
+KEY = ["variant", "start", "trial"]
 #: (column, label, unit, over the successes only)
 METRICS = (
     ("_peak", "peak force", "N", False),
@@ -62,8 +70,23 @@ def _rate_diff(ka: int, na: int, kb: int, nb: int) -> tuple[float, float, float]
     return d, d - math.sqrt((pb - lb) ** 2 + (ua - pa) ** 2), d + math.sqrt((ub - pb) ** 2 + (pa - la) ** 2)
 
 
-def compare_table(a: pd.DataFrame, b: pd.DataFrame) -> pd.DataFrame:
-    """One row per (variant in both, metric): A, its interval, B, its interval, B - A, its interval."""
+def matched_trials(a: pd.DataFrame, b: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A and B cut to the (variant, start, trial) keys both have."""
+    common = a[KEY].merge(b[KEY]).drop_duplicates()
+    return a.merge(common, on=KEY), b.merge(common, on=KEY)
+
+
+def _paired_diff(xa: pd.DataFrame, xb: pd.DataFrame, col: str) -> tuple[float, float, float]:
+    """Mean of the per-pair differences B - A of ``col`` and its 95 % interval."""
+    m = xa[[*KEY, col]].merge(xb[[*KEY, col]], on=KEY, suffixes=("_a", "_b"))
+    d = pd.to_numeric(m[f"{col}_b"], errors="coerce") - pd.to_numeric(m[f"{col}_a"], errors="coerce")
+    mean, se, _ = _mean_ci(d)
+    return mean, mean - WILSON_Z * se, mean + WILSON_Z * se
+
+
+def compare_table(a: pd.DataFrame, b: pd.DataFrame, paired: bool = False) -> pd.DataFrame:
+    """One row per (variant in both, metric): A, its interval, B, its interval, B - A, its interval
+    (paired: the mean per-pair difference; see the module docstring)."""
     rows = []
     for v in ordered_variants([x for x in a["variant"].unique() if x in set(b["variant"])]):
         ta, tb = a[a["variant"] == v], b[b["variant"] == v]
@@ -79,9 +102,12 @@ def compare_table(a: pd.DataFrame, b: pd.DataFrame) -> pd.DataFrame:
             ma, sa, na = _mean_ci(xa[col])
             mb, sb, nb = _mean_ci(xb[col])
             sd = math.hypot(sa, sb)
+            if paired:
+                diff = _paired_diff(xa, xb, col)
+            else:
+                diff = (mb - ma, mb - ma - WILSON_Z * sd, mb - ma + WILSON_Z * sd)
             rows.append([v, label, unit, na, ma, ma - WILSON_Z * sa, ma + WILSON_Z * sa, nb, mb,
-                         mb - WILSON_Z * sb, mb + WILSON_Z * sb, mb - ma, mb - ma - WILSON_Z * sd,
-                         mb - ma + WILSON_Z * sd])  # fmt: skip
+                         mb - WILSON_Z * sb, mb + WILSON_Z * sb, *diff])  # fmt: skip
     cols = ["variant", "metric", "unit", "n_a", "a", "a_low", "a_high", "n_b", "b", "b_low", "b_high",
             "b_minus_a", "diff_low", "diff_high"]  # fmt: skip
     return pd.DataFrame(rows, columns=cols)
@@ -93,10 +119,18 @@ def _cell(x: float, lo: float, hi: float) -> str:
     return f"{x:.3g} [{lo:.3g}, {hi:.3g}]" if math.isfinite(lo) and math.isfinite(hi) else f"{x:.3g}"
 
 
-def compare_markdown(table: pd.DataFrame, a: Path, b: Path, unmatched: list[str], pairs: int) -> str:
+def compare_markdown(
+    table: pd.DataFrame, a: Path, b: Path, unmatched: list[str], pairs: int, paired: bool = False
+) -> str:
     """compare.md: the table, then what could not be matched."""
+    how = ""
+    if paired:
+        how = (
+            "Paired: both runs cut to their shared (variant, start, trial) trials; B - A is the mean of "
+            "the per-pair differences +- 1.96 standard errors (success rate: Newcombe's interval). "
+        )
     lines = [f"# {a} (A) against {b} (B)", "",
-             "95 % intervals: Wilson for success rates, Newcombe's hybrid score interval for their "
+             how + "95 % intervals: Wilson for success rates, Newcombe's hybrid score interval for their "
              "difference; mean +- 1.96 standard errors otherwise. A dash: no value.", "",
              "| variant | metric | A | n | B | n | B - A |", "|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in table.itertuples():
@@ -112,10 +146,9 @@ def compare_markdown(table: pd.DataFrame, a: Path, b: Path, unmatched: list[str]
 
 
 def _pairs(a: pd.DataFrame, b: pd.DataFrame) -> list[tuple[str, Any, Any, str, str]]:
-    key = ["variant", "start", "trial"]
-    la = a[a["log_path"] != ""][[*key, "log_path"]]
-    lb = b[b["log_path"] != ""][[*key, "log_path"]]
-    m = la.merge(lb, on=key, suffixes=("_a", "_b")).sort_values(key, kind="stable")
+    la = a[a["log_path"] != ""][[*KEY, "log_path"]]
+    lb = b[b["log_path"] != ""][[*KEY, "log_path"]]
+    m = la.merge(lb, on=KEY, suffixes=("_a", "_b")).sort_values(KEY, kind="stable")
     return [(r.variant, r.start, r.trial, r.log_path_a, r.log_path_b) for r in m.head(MAX_PAIRS).itertuples()]
 
 
@@ -158,28 +191,36 @@ def forces_figure(pairs: list[tuple[str, Any, Any, str, str]], threshold_n: floa
 
 
 def compare_runs(
-    a: Path, b: Path, out: Path, config: ExperimentConfig | None = None, default_variant: str = "unknown"
+    a: Path,
+    b: Path,
+    out: Path,
+    config: ExperimentConfig | None = None,
+    default_variant: str = "unknown",
+    paired: bool = False,
 ) -> list[Path]:
     """Write the files of the module docstring into ``out``; returns their paths.
 
     Raises:
-        InputFileError: either input cannot be read, or the two share no variant.
+        InputFileError: either input cannot be read, the two share no variant, or (paired) no trial.
     """
     ta, ctx, _ = trials_of_run(a, config, default_variant)
     tb, _, _ = trials_of_run(b, config, default_variant)
+    unmatched = sorted(set(map(str, ta["variant"])) ^ set(map(str, tb["variant"])))
+    if paired:
+        ta, tb = matched_trials(ta, tb)
     ta = ta.assign(_peak=peak_column(ta, ctx.threshold_mode))
     tb = tb.assign(_peak=peak_column(tb, ctx.threshold_mode))
-    table = compare_table(ta, tb)
+    table = compare_table(ta, tb, paired)
     if table.empty:
+        what = "(variant, start, trial)" if paired else "variant"
         raise InputFileError(
-            f"{a} and {b} share no variant (A: {', '.join(sorted(map(str, ta['variant'].unique())))}; "
+            f"{a} and {b} share no {what} (A: {', '.join(sorted(map(str, ta['variant'].unique())))}; "
             f"B: {', '.join(sorted(map(str, tb['variant'].unique())))}); label bags with --variant"
         )
-    unmatched = sorted(set(map(str, ta["variant"])) ^ set(map(str, tb["variant"])))
     pairs = _pairs(ta, tb)
     ensure_dir(out, what="compare directory")
     return [
         write_text(out / "compare.csv", table.to_csv(index=False)),
-        write_text(out / "compare.md", compare_markdown(table, a, b, unmatched, len(pairs))),
+        write_text(out / "compare.md", compare_markdown(table, a, b, unmatched, len(pairs), paired)),
         forces_figure(pairs, ctx.threshold_n, out / "compare_forces.png"),
     ]
