@@ -56,6 +56,8 @@ def test_table_has_both_sides_and_the_difference(runs: tuple[Path, Path], tmp_pa
     assert peak["b_minus_a"] == pytest.approx(5.0, abs=1e-9)
     same = t[(t["variant"] == "baseline") & (t["metric"] == "path length")].iloc[0]
     assert same["b_minus_a"] == 0 and same["a_low"] <= same["a"] <= same["a_high"]
+    torque = t[t["metric"] == "wrist torque at the end"]  # these tables have no final torque column
+    assert len(torque) == 2 and torque["a"].isna().all() and torque["b_minus_a"].isna().all()
     md = (tmp_path / "cmp" / "compare.md").read_text()
     assert "Unmatched (in one run only): informed." in md
     assert "Force traces of 6 matching (variant, start, trial) pairs" in md  # 2 shared variants x 3 trials

@@ -5,8 +5,9 @@ Writes into the output directory:
 - ``compare.csv`` and ``compare.md``: per variant present in both, Table I's metrics for A and for B with
   their 95 % intervals, and the difference B - A: the success rate (Wilson interval; the difference's
   interval is Newcombe's hybrid score interval, built from the two Wilson intervals), and the means of
-  the peak force under A's threshold test, replans, goal offset of the successes, path length and trial
-  time (mean +- 1.96 standard errors; the difference's from the two standard errors);
+  the peak force under A's threshold test, replans, goal offset of the successes, path length, trial
+  time and the wrist torque's norm at the end (mean +- 1.96 standard errors; the difference's from the two
+  standard errors; a dash where a run has no such column, as a bag has no final torque);
 - ``compare_forces.png``: the force norm against time of the first :data:`MAX_PAIRS` matching trials
   (same variant, start and trial number, both with a log), A solid, B dashed, one panel each, with A's
   bound.
@@ -50,6 +51,7 @@ METRICS = (
     ("goal_offset_m", "goal offset (successes)", "m", True),
     ("path_length_m", "path length", "m", False),
     ("trial_time_s", "trial time", "s", False),
+    ("final_torque_norm_nm", "wrist torque at the end", "N m", False),
 )
 
 
@@ -76,6 +78,11 @@ def matched_trials(a: pd.DataFrame, b: pd.DataFrame) -> tuple[pd.DataFrame, pd.D
     return a.merge(common, on=KEY), b.merge(common, on=KEY)
 
 
+def _with_column(t: pd.DataFrame, col: str) -> pd.DataFrame:
+    """``t`` with ``col`` empty (NaN) where it has none: a bag, or a table from before the column."""
+    return t if col in t.columns else t.assign(**{col: math.nan})
+
+
 def _paired_diff(xa: pd.DataFrame, xb: pd.DataFrame, col: str) -> tuple[float, float, float]:
     """Mean of the per-pair differences B - A of ``col`` and its 95 % interval."""
     m = xa[[*KEY, col]].merge(xb[[*KEY, col]], on=KEY, suffixes=("_a", "_b"))
@@ -99,6 +106,7 @@ def compare_table(a: pd.DataFrame, b: pd.DataFrame, paired: bool = False) -> pd.
         for col, label, unit, successes in METRICS:
             xa = ta[ta["success"].astype(bool)] if successes else ta
             xb = tb[tb["success"].astype(bool)] if successes else tb
+            xa, xb = _with_column(xa, col), _with_column(xb, col)
             ma, sa, na = _mean_ci(xa[col])
             mb, sb, nb = _mean_ci(xb[col])
             sd = math.hypot(sa, sb)
