@@ -5,6 +5,9 @@
 #   3. a branch of unknown stiffness (E +-30 % per trial)  -> results/unknown-stiffness/
 #   4. a stiffer, slightly variable branch                 -> results/stiff/       (configs/stiff.toml)
 #   5. the previous, preloaded semantics for comparison    -> results/preloaded/   (configs/preloaded.toml)
+#      and the paper's campaign with the flower left where the branch points it (task.flower_turn_deg = 0),
+#      compared trial by trial with results/paper: what the 20° turn costs per planner
+#                                                           -> results/flower-natural/, results/flower-cost/
 #   6. a sweep of branch stiffness, 3.55-14.2 GPa          -> results/sweep-stiffness/
 #   7. what pointing the flower costs (load at the goal against the camera's direction)
 #                                                           -> results/calibration/camera_cost.csv
@@ -43,6 +46,9 @@ if [ "${EXTRA:-1}" = "1" ]; then
   campaign configs/unknown-stiffness.toml results/unknown-stiffness --trials "$EXTRA_TRIALS"
   campaign configs/stiff.toml results/stiff --trials "$EXTRA_TRIALS"
   campaign configs/preloaded.toml results/preloaded --trials "$EXTRA_TRIALS"
+  campaign configs/paper.toml results/flower-natural --trials "$EXTRA_TRIALS" --set task.flower_turn_deg=0 \
+    --out results/flower-natural
+  $BB compare results/paper results/flower-natural --paired --out results/flower-cost
   $BB sweep --config configs/paper.toml --set branch.youngs_modulus_pa=3.55e9,5e9,7.1e9,10e9,14.2e9 \
     "${CACHE[@]}" --trials "$SWEEP_TRIALS" --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
   $BB report results/sweep-stiffness
@@ -50,4 +56,5 @@ if [ "${EXTRA:-1}" = "1" ]; then
 fi
 .venv/bin/python scripts/check_reproduction.py results/paper/trials.csv --starts 1
 echo "done in $(( $(date +%s) - start )) s: results/safety-map/, results/paper/, results/preloaded/," \
-  "results/stiff/, results/unknown-stiffness/, results/sweep-stiffness/"
+  "results/stiff/, results/unknown-stiffness/, results/flower-natural/, results/flower-cost/," \
+  "results/sweep-stiffness/"
