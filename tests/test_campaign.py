@@ -87,6 +87,40 @@ def test_report_on_smoke_campaign(smoke_run: Path) -> None:
         assert (smoke_run / "report" / name).is_file()
 
 
+def _tight_limit_run(tmp_module: Path, name: str) -> pd.DataFrame:
+    """Start 1's force-aware trials of the smoke config with a 6 s time limit and 8,000 refining RRT*
+    iterations (2 s of counted planning, seconds of wall time), in a fresh process."""
+    cfg_file = tmp_module / "smoke_tight.toml"
+    cfg_file.write_text(
+        f'extends = "{SMOKE.resolve()}"\n[model]\ncache_dir = "{tmp_module / "cache"}"\n'
+        "[planner]\nrefine_iterations = 8000\n[campaign]\ntime_limit_s = 6.0\n"
+    )
+    out = tmp_module / name
+    cmd = [sys.executable, "-m", "branchbench", "run-trials", "--config", str(cfg_file), "--out", str(out),
+           "--starts", "1", "--variants", "force-aware", "--trials", "2", "--workers", "1"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    return pd.read_csv(out / TRIALS_CSV).drop(columns=["compute_time_s", "planning_time_s"])
+
+
+def test_a_busy_machine_gives_the_same_rows(smoke_run: Path, tmp_module: Path) -> None:
+    """Issue 18, item 1: the same trials, once alone and once beside 2 busy loops per core, give the same
+    rows to 1e-9, the trial time included. The 6 s limit binds in the middle of the motion, so a limit
+    that read the wall clock (planning runs 2-3x slower beside the loops) would stop them elsewhere."""
+    quiet = _tight_limit_run(tmp_module, "quiet")
+    loops = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2 * (os.cpu_count() or 1))
+    ]
+    try:
+        busy = _tight_limit_run(tmp_module, "busy")
+    finally:
+        for p in loops:
+            p.kill()
+            p.wait()
+    assert (quiet["outcome"] == "timeout").all() and len(quiet) == 2
+    pd.testing.assert_frame_equal(quiet, busy, check_exact=False, rtol=1e-9)
+
+
 def test_two_workers_give_the_same_table(smoke_run: Path, tmp_module: Path) -> None:
     cfg = smoke_cfg(tmp_module)
     out = tmp_module / "two"
