@@ -1,16 +1,21 @@
 """Benchmark the command line as a user meets it: whole processes, start-up and imports included.
 
-Times (a) ``branchbench --help`` and (b) ``branchbench safety-map --samples 200 --out <tmp>`` with a warm
-dense-map cache (one untimed run first builds or loads it), each as a subprocess, and prints the median and
-range of the repeats next to the targets of issue 11 (--help <= 0.5 s, safety-map <= 3 s). Then (c) times
-the two safety-map figures in this process (matplotlib already imported), the part of (b) that drawing costs.
+Times, each as a subprocess, (a) ``branchbench --help``, (b) ``branchbench safety-map --samples 200 --out
+NEW`` and (c) ``branchbench plan --out NEW/plan.json``, every run into a directory that does not exist yet,
+on a warm user cache (``BRANCHBENCH_CACHE_DIR`` set to a temporary cache that one untimed run of each fills),
+and prints the median and range of the repeats next to the targets (--help <= 0.5 s, issue 11; safety-map
+and the first plan into a new directory <= 3 s on a warm cache, issue 18). Then (d) times the two
+safety-map figures in this process (matplotlib already imported), the part of (b) that drawing costs.
 
-The timed command caches its dense map in ``<tmp>/cache`` (its output directory); run it from the repository
-root (the in-process part (c) reuses results/cache):
+``--vs CMD`` times the same commands of another installation (e.g. a checkout of the code before a change:
+``--vs /path/to/other/.venv/bin/branchbench``) interleaved with this one's, A B A B ..., on the same cache
+directory, and prints the ratio this / other pair by pair (median and range): the figure to compare, since
+the machine's speed drifts.
 
-    .venv/bin/python scripts/bench_cli.py [--repeats 5] [--config paper]
+    .venv/bin/python scripts/bench_cli.py [--repeats 5] [--config paper] [--vs OTHER_BRANCHBENCH]
 
-The machine is shared: the script prints the 1-minute load average before and after, to read the numbers by.
+Run it from the repository root (the in-process part (d) reuses results/cache). The machine is shared: the
+script prints the 1-minute load average before and after, to read the numbers by.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import numpy as np
 
 RESULTS = Path("results")  # the dense-map cache of the repository: results/cache
 
-TARGETS_S = {"--help": 0.5, "safety-map --samples 200": 3.0}
+TARGETS_S = {"--help": 0.5, "safety-map --out NEW": 3.0, "plan --out NEW": 3.0}
 
 
 def branchbench_command() -> list[str]:
@@ -38,24 +43,64 @@ def branchbench_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "branchbench"]
 
 
-def time_process(argv: list[str], repeats: int) -> list[float]:
-    """Wall times [s] of ``repeats`` runs of ``argv``; raises if a run fails."""
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        times.append(time.perf_counter() - start)
-    return times
+def run_once(argv: list[str], env: dict[str, str]) -> float:
+    """Wall time [s] of one run of ``argv``; raises if it fails."""
+    start = time.perf_counter()
+    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    return time.perf_counter() - start
 
 
-def report(name: str, times: list[float]) -> None:
+def commands(cmd: list[str], config: str, out: Path) -> dict[str, list[str]]:
+    """The timed command lines of one installation ``cmd``, writing into the new directory ``out``."""
+    return {
+        "--help": [*cmd, "--help"],
+        "safety-map --out NEW": [
+            *cmd,
+            "safety-map",
+            "--config",
+            config,
+            "--samples",
+            "200",
+            "--out",
+            f"{out}",
+        ],
+        "plan --out NEW": [*cmd, "plan", "--config", config, "--out", str(out / "plan.json")],
+    }
+
+
+def report(name: str, times: list[float], peer: list[float] | None) -> None:
     med = statistics.median(times)
     target = TARGETS_S[name]
     verdict = "meets" if med <= target else "misses"
-    print(
-        f"branchbench {name:<26} median {med:.2f} s (min {min(times):.2f}, max {max(times):.2f}, "
+    line = (
+        f"branchbench {name:<22} median {med:.2f} s (min {min(times):.2f}, max {max(times):.2f}, "
         f"n = {len(times)}); target <= {target:g} s: {verdict}"
     )
+    if peer:
+        ratios = [a / b for a, b in zip(times, peer, strict=True)]
+        line += (
+            f"; other {statistics.median(peer):.2f} s, ratio this/other {statistics.median(ratios):.2f} "
+            f"({min(ratios):.2f}-{max(ratios):.2f})"
+        )
+    print(line)
+
+
+def time_commands(
+    installs: list[list[str]], config: str, repeats: int, root: Path
+) -> dict[str, list[list[float]]]:
+    """{command: [times of installation 0, of installation 1, ...]}: each run into a new directory under
+    ``root``, installations interleaved, after one untimed run of each that warms the user cache."""
+    env = {**os.environ, "BRANCHBENCH_CACHE_DIR": str(root / "cache")}
+    names = list(TARGETS_S)
+    for k, cmd in enumerate(installs):  # warm the cache (maps, compiled solver) and the OS file cache
+        for argv in commands(cmd, config, root / f"warm-{k}").values():
+            run_once(argv, env)
+    times: dict[str, list[list[float]]] = {n: [[] for _ in installs] for n in names}
+    for r in range(repeats):
+        for name in names:
+            for k, cmd in enumerate(installs):
+                times[name][k].append(run_once(commands(cmd, config, root / f"run-{r}-{k}")[name], env))
+    return times
 
 
 def time_figures(config: str, repeats: int) -> None:
@@ -90,17 +135,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--config", default="paper", help="packaged config name or TOML path (default: paper)")
+    ap.add_argument("--vs", default=None, help="another installation's branchbench command, timed beside")
     args = ap.parse_args()
-    cmd = branchbench_command()
+    installs = [branchbench_command()] + ([args.vs.split()] if args.vs else [])
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    report("--help", time_process([*cmd, "--help"], args.repeats))
-    out = Path(tempfile.mkdtemp(prefix="bench_cli_"))
+    root = Path(tempfile.mkdtemp(prefix="bench_cli_"))
     try:
-        sm = [*cmd, "safety-map", "--config", args.config, "--samples", "200", "--out", str(out)]
-        time_process(sm, 1)  # warm the dense-map cache and the OS file cache (not timed)
-        report("safety-map --samples 200", time_process(sm, args.repeats))
+        times = time_commands(installs, args.config, args.repeats, root)
     finally:
-        shutil.rmtree(out, ignore_errors=True)
+        shutil.rmtree(root, ignore_errors=True)
+    for name, per_install in times.items():
+        report(name, per_install[0], per_install[1] if len(per_install) > 1 else None)
     time_figures(args.config, args.repeats)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 

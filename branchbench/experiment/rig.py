@@ -6,10 +6,12 @@ one place and in this order:
 1. the task geometry (each start's natural branch, start and goal orientations, camera), at construction;
 2. per start, on its first trial, a :class:`StartKit` (:func:`build_start_kit`): the safety map (one for
    the paper's straight-rest model, shared by every start; one per start with ``model.rest = "start"``), a
-   planner per variant, the predictive planner's task field and wrist model, and the rod's compiled rest
-   shape;
-3. per start and branch stiffness, a compiled simulation (with ``branch.rest_shape = "start"`` the rod is
-   compiled at rest in that start's shape: MuJoCo's bending reference is the compiled shape).
+   planner per variant, the predictive planner's task field and wrist model, and the rest shape they
+   perceive;
+3. per start and branch stiffness, on first use, a compiled simulation (with ``branch.rest_shape = "start"``
+   the rod is compiled at rest in that start's shape: MuJoCo's bending reference is the compiled shape).
+   The simulation side (MuJoCo, the rod, the viewer topics) is imported only then: ``branchbench plan``
+   builds a rig for its planners alone and never loads it.
 
 Then it hands over: a trial (:func:`~branchbench.experiment.trial.run_trial`) gets the simulation, its
 variant's planner, the task and a fresh predictor as arguments, and never calls back into the rig.
@@ -21,6 +23,7 @@ import dataclasses
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,13 +31,10 @@ from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.variants import Variant
 from branchbench.errors import BranchbenchError, NoPlanError
-from branchbench.experiment.goal_oracle import least_level_at, settled_goal_forces
 from branchbench.experiment.perception import perceive_rest
 from branchbench.experiment.task import StartTask, TaskGeometry, build_task, config_at, start_task_at
-from branchbench.experiment.trial import run_trial
 from branchbench.experiment.trial_result import TrialResult, unstarted_result
 from branchbench.experiment.trial_spec import TrialSpec, jittered_config, trial_streams, with_youngs_modulus
-from branchbench.io.log_writer import TrialLog
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.force_field import ForceField
 from branchbench.model.force_model import WristForceModel
@@ -48,10 +48,13 @@ from branchbench.model.scan import RestFit
 from branchbench.planning.planner import Planner
 from branchbench.planning.predictive import Predictor
 from branchbench.planning.task_field import TaskField
-from branchbench.sim.branch_rod import branch_geometry, rod_vertices_on_curve
-from branchbench.sim.ros_scene import SceneFrames
-from branchbench.sim.simulation import Simulation
-from branchbench.sim.viewer import Viewer
+
+if TYPE_CHECKING:  # the simulation side (MuJoCo, SciPy's rotations) is imported where it runs: `plan`
+    # builds a rig for its planners only, and starts in a fraction of the time without it
+    from branchbench.io.log_writer import TrialLog
+    from branchbench.sim.results import FollowResult
+    from branchbench.sim.simulation import Simulation
+    from branchbench.sim.viewer import Viewer
 
 #: Compiled simulations kept per rig (start x jittered stiffness); the oldest is dropped beyond this.
 _MAX_SIMULATIONS = 12
@@ -68,8 +71,6 @@ class StartKit:
         wrist_model: The rest-aware wrist-force model of this start's branch.
         task_field: The predictive planner's orientation policy and predicted force (None when no variant
             predicts force).
-        rest_vertices_in_base: The rod's compiled stress-free shape (n_vertices, 3) [m]; None: straight.
-            The simulation's, never the planners'.
         perceived_rest: The rest shape the planners believe, fitted to a scan (None when no planner uses
             one): :func:`branchbench.experiment.perception.perceive_rest`.
     """
@@ -79,7 +80,6 @@ class StartKit:
     safety_map: SafetyMap | None
     wrist_model: WristForceModel
     task_field: TaskField | None
-    rest_vertices_in_base: np.ndarray | None
     perceived_rest: RestFit | None = None
 
     def predictor(self, cfg: ExperimentConfig) -> Predictor:
@@ -128,8 +128,7 @@ def build_start_kit(
     field = None
     if any(k.predicts_force for k in kinds):
         field = _task_field(cfg, model, start_task, wrist, seen)
-    vertices = rest_vertices_for(cfg, start_task)
-    return StartKit(start_task, planners, smap, wrist, field, vertices, perceived)
+    return StartKit(start_task, planners, smap, wrist, field, perceived)
 
 
 def _uses_rest(cfg: ExperimentConfig, kinds: Sequence[Variant]) -> bool:
@@ -196,6 +195,8 @@ def rest_vertices_for(cfg: ExperimentConfig, start_task: StartTask) -> np.ndarra
     """The rod's stress-free shape for a start (n_vertices, 3) [m]; None: a straight rod."""
     if cfg.branch.rest_shape != "start":
         return None
+    from branchbench.sim.branch_rod import branch_geometry, rod_vertices_on_curve
+
     geo = branch_geometry(cfg.branch)
     return rod_vertices_on_curve(start_task.rest.points_in_base, geo, cfg.branch.grasp_arc_length_m)
 
@@ -277,6 +278,8 @@ class TrialRig:
         where = tuple(np.round(start_task.rest.p_start_in_base, 9)) if own else ()
         key = (where, tcfg.branch.youngs_modulus_pa)
         if key not in self._sims:
+            from branchbench.sim.simulation import Simulation
+
             if len(self._sims) >= _MAX_SIMULATIONS:
                 self._sims.popitem(last=False)
             sim = Simulation.build(tcfg, np.random.default_rng(0), rest_vertices_for(self.cfg, start_task))
@@ -287,6 +290,9 @@ class TrialRig:
 
     def _viewer(self, sim: Simulation) -> Viewer:
         """The 3D-viewer topics of this rig's trial logs: the robot, the rod, the flower, the camera."""
+        from branchbench.sim.ros_scene import SceneFrames
+        from branchbench.sim.viewer import Viewer
+
         goal = np.array(self.cfg.campaign.goal_m)
         camera = self.task.camera_in_base_m
         frames = SceneFrames.from_config(
@@ -302,12 +308,22 @@ class TrialRig:
 
     def run(self, spec: TrialSpec, log: TrialLog | None = None) -> TrialResult:
         """Run one trial of the campaign (its branch jitter drawn from the spec's seed)."""
+        return self.run_detailed(spec, log)[0]
+
+    def run_detailed(
+        self, spec: TrialSpec, log: TrialLog | None = None, record_qpos_hz: float | None = None
+    ) -> tuple[TrialResult, list[FollowResult], Simulation | None]:
+        """:meth:`run`, also returning every follow of the trial (its traces, and qpos snapshots at
+        ``record_qpos_hz`` for a video) and the simulation it ran in (None: the trial never started)."""
+        from branchbench.experiment.trial import run_trial_detailed
+
         if self.task_error is not None:
             outcome = "no-plan" if isinstance(self.task_error, NoPlanError) else "error"
             reason = str(self.task_error) if outcome == "no-plan" else f"{type(self.task_error).__name__}: "
-            return unstarted_result(
+            unstarted = unstarted_result(
                 self.cfg, spec, outcome, reason + ("" if outcome == "no-plan" else str(self.task_error))
             )
+            return unstarted, [], None
         branch_rng, _, _ = trial_streams(spec)
         start_task = self.task.start(spec.start)
         tcfg = jittered_config(config_at(self.cfg, start_task), branch_rng)
@@ -316,19 +332,32 @@ class TrialRig:
         predictor = kit.predictor(self.cfg) if variants.get(spec.variant).predicts_force else None
         if spec.variant not in kit.planners:
             raise ValueError(f"trial {spec.key}: this rig was built for {', '.join(self.variant_names)}")
-        result = run_trial(tcfg, spec, sim, kit.planners[spec.variant], self.task, log, predictor)
+        result, follows = run_trial_detailed(
+            tcfg,
+            spec,
+            sim,
+            kit.planners[spec.variant],
+            self.task,
+            log,
+            record_qpos_hz=record_qpos_hz,
+            predictor=predictor,
+        )
         if not self.cfg.campaign.goal_oracle:
-            return result
+            return result, follows, sim
+        from branchbench.experiment.goal_oracle import least_level_at
+
         scale = tcfg.branch.youngs_modulus_pa / self.cfg.branch.youngs_modulus_pa
         nominal, double = self.goal_forces(start_task)
         least = least_level_at(nominal, double, scale, self.cfg.sensing.threshold_mode)
-        return dataclasses.replace(result, goal_least_load_n=least)
+        return dataclasses.replace(result, goal_least_load_n=least), follows, sim
 
     def goal_forces(self, start_task: StartTask) -> tuple[np.ndarray, np.ndarray]:
         """The oracle's settled forces at a start's probed goal poses, at the nominal E and twice it, each
         (k, 3) [N] (probed once per start; :mod:`branchbench.experiment.goal_oracle`)."""
         key = start_task.rest.start
         if key not in self._goal_loads:
+            from branchbench.experiment.goal_oracle import settled_goal_forces
+
             cfg = config_at(self.cfg, start_task)
             double = with_youngs_modulus(cfg, 2.0 * cfg.branch.youngs_modulus_pa)
             self._goal_loads[key] = (

@@ -1,7 +1,9 @@
 """The user cache: one directory per user, shared by every command and every output directory.
 
 What is cached there is derived, never data a user ran: the dense safety maps (``dense_map_<key>.npz``, keyed
-by the digest of the model settings and rest shape that made them), the model's solver compiled to C
+by the digest of the model settings and rest shape that made them), the solved end-points of
+``safety-map`` (``sampled_map_<key>.npz``, by the model settings, branch length, count and seed), the
+model's solver compiled to C
 (``solvers/branch_nlp_<key>.so``, keyed by the digest of its generated source and the compiler) and the
 wall times of the last campaigns on this machine (``history.jsonl``, what ``--dry-run`` estimates from).
 Deleting any of it costs only the time to make it again.
@@ -29,6 +31,7 @@ ENV_VAR = "BRANCHBENCH_CACHE_DIR"
 """Environment variable that moves the user cache (below ``model.cache_dir``, above the platform's)."""
 
 DENSE_MAP_GLOB = "dense_map_*.npz"
+SAMPLED_MAP_GLOB = "sampled_map_*.npz"
 SOLVER_DIR = "solvers"
 SOLVER_GLOB = "branch_nlp_*.so"
 HISTORY_FILE = "history.jsonl"
@@ -61,7 +64,7 @@ class CacheEntry:
     """One file of the cache.
 
     Attributes:
-        kind: "dense map", "compiled solver" or "run history".
+        kind: "dense map", "sampled map", "compiled solver" or "run history".
         path: The file.
         size_bytes: Its size [B].
     """
@@ -89,10 +92,11 @@ def _regular_files(directory: Path, pattern: str) -> list[Path]:
 
 
 def cache_entries(root: Path) -> list[CacheEntry]:
-    """The files branchbench keeps in ``root``: dense maps, compiled solvers, the run history. Other
-    files there (and symbolic links) are not branchbench's and are not listed."""
+    """The files branchbench keeps in ``root``: dense and sampled maps, compiled solvers, the run history.
+    Other files there (and symbolic links) are not branchbench's and are not listed."""
     kinds = (
         ("dense map", root, DENSE_MAP_GLOB),
+        ("sampled map", root, SAMPLED_MAP_GLOB),
         ("compiled solver", root / SOLVER_DIR, SOLVER_GLOB),
         ("run history", root, HISTORY_FILE),
     )

@@ -30,7 +30,7 @@ MAX_CELLS = (1000, 2000)
 MAX_KEY_CHARS = 64
 
 
-def _header(zf: zipfile.ZipFile, name: str) -> tuple[tuple[int, ...], np.dtype, int]:
+def npy_header(zf: zipfile.ZipFile, name: str) -> tuple[tuple[int, ...], np.dtype, int]:
     """(shape, dtype, header length [bytes]) of the ``.npy`` member ``name``, read from its header only."""
     from numpy.lib import format as npy
 
@@ -58,7 +58,7 @@ def check_members(path: Path, shape: tuple[int, int] | None = None) -> None:
             names = sorted(zf.namelist())
             if names != sorted(f"{m}.npy" for m in MEMBERS):
                 raise ValueError(f"members {names[:8]} are not a dense map's")
-            heads = {m: _header(zf, m) for m in MEMBERS}
+            heads = {m: npy_header(zf, m) for m in MEMBERS}
             sizes = {m: zf.getinfo(f"{m}.npy").file_size for m in MEMBERS}
     except (zipfile.BadZipFile, EOFError, KeyError, OSError) as err:
         raise ValueError(f"not a dense-map zip ({type(err).__name__}: {err})") from None

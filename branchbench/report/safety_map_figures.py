@@ -1,6 +1,7 @@
 """Safety-map outputs (paper Fig. 2a and Fig. 4): CSV table, figures, dense map, provenance.
 
-The only place where the safety map meets pandas and matplotlib. Every file is written atomically
+The only place where the safety map meets matplotlib (the CSV is written without pandas: see
+:func:`columns_csv`). Every file is written atomically
 (:mod:`branchbench.atomic`).
 """
 
@@ -19,13 +20,8 @@ from branchbench.errors import BranchbenchError
 from branchbench.io.atomic import save_figure, write_bytes
 from branchbench.io.provenance import provenance
 from branchbench.model.branch_model import BranchModel
-from branchbench.model.safety_map import (
-    DenseMap,
-    SampledMap,
-    load_or_build_dense_map,
-    sample_safety_map,
-    save_dense_map,
-)
+from branchbench.model.safety_map import DenseMap, SampledMap, load_or_build_dense_map, save_dense_map
+from branchbench.model.sampled_cache import load_or_sample_safety_map
 from branchbench.model.zones import ZONE_NAMES
 
 ZONE_COLOURS = {"safe": "#2ca02c", "caution": "#ff9f1c", "risky": "#d62728"}
@@ -34,22 +30,33 @@ ZONE_COLOURS = {"safe": "#2ca02c", "caution": "#ff9f1c", "risky": "#d62728"}
 PhaseProgress = Callable[[str, int, int], None]
 
 
-def sampled_table(sampled: SampledMap):  # noqa: ANN201 (pandas imported lazily)
-    """One row per sampled end-point: x, z [m], zone, energy/EI [1/m], force/EI [1/m^2], solve time."""
-    import pandas as pd
-
+def sampled_columns(sampled: SampledMap) -> dict[str, np.ndarray]:
+    """One entry per sampled end-point: x, z [m], zone, energy/EI [1/m], force/EI [1/m^2], solve time [ms]."""
     shapes = sampled.shapes
-    return pd.DataFrame(
-        {
-            "x": sampled.points_m[:, 0],
-            "z": sampled.points_m[:, 1],
-            "zone": [s.zone for s in shapes],
-            "energy_over_EI": [s.energy_over_EI for s in shapes],
-            "fx_over_EI": [s.tip_force_over_EI[0] for s in shapes],
-            "fz_over_EI": [s.tip_force_over_EI[1] for s in shapes],
-            "solve_ms": [s.solve_time_s * 1e3 for s in shapes],
-        }
-    )
+    return {
+        "x": sampled.points_m[:, 0],
+        "z": sampled.points_m[:, 1],
+        "zone": np.array([s.zone for s in shapes]),
+        "energy_over_EI": np.array([s.energy_over_EI for s in shapes], dtype=float),
+        "fx_over_EI": np.array([s.tip_force_over_EI[0] for s in shapes], dtype=float),
+        "fz_over_EI": np.array([s.tip_force_over_EI[1] for s in shapes], dtype=float),
+        "solve_ms": np.array([s.solve_time_s * 1e3 for s in shapes], dtype=float),
+    }
+
+
+def _cell(value: Any) -> str:
+    """A CSV cell: floats as %.6g, NaN empty (as pandas writes them), anything else as text."""
+    if isinstance(value, float | np.floating):
+        return "" if np.isnan(value) else f"{value:.6g}"
+    return str(value)
+
+
+def columns_csv(columns: dict[str, np.ndarray]) -> bytes:
+    """The columns as CSV text (header, then one line per row). No pandas: this runs on every
+    ``branchbench safety-map``, and importing pandas would cost more than writing 200 lines."""
+    lines = [",".join(columns)]
+    lines += [",".join(_cell(v) for v in row) for row in zip(*columns.values(), strict=True)]
+    return ("\n".join(lines) + "\n").encode()
 
 
 def _zone_axes(ax: Any, L: float) -> None:
@@ -161,7 +168,7 @@ def write_safety_map_outputs(
     )
     L = cfg.branch.grasp_arc_length_m
     seed = cfg.safety_map.seed
-    sampled = sample_safety_map(
+    sampled, cached = load_or_sample_safety_map(
         model,
         dense,
         L,
@@ -172,8 +179,8 @@ def write_safety_map_outputs(
     )
     paths = [out_dir / n for n in ("safety_map.csv", "safety_map.png", "branch_shapes.png")]
     paths += [out_dir / "dense_map.npz", out_dir / "safety_map.json"]
-    table = sampled_table(sampled)
-    write_bytes(paths[0], table.to_csv(index=False, float_format="%.6g").encode())
+    columns = sampled_columns(sampled)
+    write_bytes(paths[0], columns_csv(columns))
     plot_safety_map(sampled, dense, paths[1])
     plot_branch_shapes(sampled, paths[2])
     save_dense_map(dense, paths[3])
@@ -186,7 +193,8 @@ def write_safety_map_outputs(
         zone_counts=counts,
         dense_map_key=dense.key,
         dense_map_shape=list(dense.zones.shape),
-        median_solve_ms=float(table["solve_ms"].median()),
+        median_solve_ms=float(np.nanmedian(columns["solve_ms"])),
+        sampled_map_from_cache=cached,
     )
     write_bytes(paths[4], (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
     return paths
