@@ -119,15 +119,39 @@ def show_cmd(
     out: Annotated[
         Path | None, typer.Option("--out", help="Figure to write. Default: TRIAL.png here.")
     ] = None,
+    video: Annotated[
+        Path | None,
+        typer.Option(
+            "--video",
+            help="Also render the scene to this .gif or .mp4: the trial is run again in the simulation from "
+            "its run.json and trials.csv (a run directory's trial; a robot's bag has no scene).",
+        ),
+    ] = None,
 ) -> None:
     """Draw one trial: force and torque against time with the bound and the events, the executed and
-    planned grasp-point paths (top and side), and the EI estimate where the run recorded one. Reads the
-    MCAP only (no Foxglove, no re-simulation)."""
+    planned grasp-point paths (top and side), and the EI estimate where the run recorded one. The figure
+    reads the MCAP only (no Foxglove); --video replays the trial to render the scene."""
     with user_errors():
         from branchbench.report.trial_view import resolve_trial, show_trial
 
         mcap, run = resolve_trial(target, key)
+        if video is not None:
+            from branchbench.report.trial_replay import check_replayable
+
+            check_replayable(run, mcap.stem, video)  # before the figure and the replay: nothing written
         typer.echo(f"wrote {show_trial(mcap, run, out or Path(f'{mcap.stem}.png'))}")
+        if video is not None:
+            _show_video(run, mcap.stem, video)
+
+
+def _show_video(run: Path | None, key: str, video: Path) -> None:
+    """Replay and render ``key`` (``show --video``); says on stderr where the replay differs."""
+    from branchbench.report.trial_replay import replay_video
+
+    done = replay_video(run, key, video, lambda line: typer.echo(line, err=True))
+    for diff in done.differences:
+        typer.echo(f"branchbench: warning: the replay differs from the recorded trial: {diff}", err=True)
+    typer.echo(f"wrote {done.path}")
 
 
 def compare_cmd(

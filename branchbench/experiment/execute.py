@@ -20,6 +20,7 @@ import numpy as np
 from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.errors import ConfigError, SimulationError
+from branchbench.experiment.replay import VIDEO_FPS, render_trial_video, trial_frames
 from branchbench.experiment.trial import run_trial_detailed
 from branchbench.experiment.trial_result import TrialResult
 from branchbench.experiment.trial_spec import TrialSpec
@@ -31,7 +32,6 @@ from branchbench.io.topics import EVENT_SETTLED, PLAN_TOPIC, event_failure, even
 from branchbench.sim.results import FollowResult, StartState
 from branchbench.sim.simulation import Simulation
 
-VIDEO_FPS = 25.0  # frames per simulated second stored for --video
 OUTPUTS = ("trial.mcap", "summary.json")
 """What ``execute`` writes into ``--out`` (besides the lock)."""
 
@@ -156,7 +156,7 @@ def _execute_open_loop(
     summary_path = out_dir / "summary.json"
     _write_json_atomic(summary_path, summary)
     frames = (run.follow.qpos_frames, run.follow.qpos_t_s)
-    written = _render(sim, cfg, video_path, frames) if video_path is not None else None
+    written = render_trial_video(sim, cfg, video_path, frames) if video_path is not None else None
     return ExecuteOutputs(summary, mcap_path, summary_path, written)
 
 
@@ -247,25 +247,6 @@ def _follow_open_loop(
     return _OpenLoopRun(st, res, outcome, offset, reached)
 
 
-def _render(
-    sim: Simulation,
-    cfg: ExperimentConfig,
-    video_path: Path,
-    frames: tuple[np.ndarray, np.ndarray],
-) -> Path:
-    """Render the stored qpos frames (f, nq) at their times (f,) [s] to ``video_path``."""
-    from branchbench.sim.video import render_video
-
-    return render_video(
-        sim.model,
-        np.asarray(frames[0]),
-        video_path,
-        fps=VIDEO_FPS,
-        t_s=np.asarray(frames[1]),
-        markers_m=np.array(cfg.campaign.goal_m)[None, :],
-    )
-
-
 def execute_closed_loop(
     cfg: ExperimentConfig,
     plan: PlanFile,
@@ -340,7 +321,8 @@ def _execute_closed_loop(
     _write_json_atomic(summary_path, summary)
     written = None
     if video_path is not None:
-        written = _render(sim, cfg, video_path, _closed_loop_frames(result, follows, summary_path, mcap_path))
+        frames = _closed_loop_frames(result, follows, summary_path, mcap_path)
+        written = render_trial_video(sim, cfg, video_path, frames)
     return ExecuteOutputs(summary, mcap_path, summary_path, written)
 
 
@@ -368,12 +350,11 @@ def _closed_loop_frames(
     Raises:
         SimulationError: the trial ended before moving (nothing to render).
     """
-    frames = [f.qpos_frames for f in follows if len(f.qpos_frames)]
-    times = [f.qpos_t_s for f in follows if len(f.qpos_frames)]
-    if not frames:
+    frames = trial_frames(follows)
+    if frames is None:
         raise SimulationError(
             f"--video: nothing to render, the trial ended before moving "
             f"({result.outcome}: {result.reason}); "
             f"{summary_path} and {mcap_path} were written"
         )
-    return np.concatenate(frames), np.concatenate(times)
+    return frames
