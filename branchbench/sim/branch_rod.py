@@ -22,6 +22,11 @@ exact torsion under a clamp at the tip, and the closed forms of README (Simulati
 percent. The segments carry the rod's mass as cylinders of its density; the base node's hinges join the
 first segment to the world (the clamped base, elastic as the branch is).
 
+What may vary along the chain is :class:`RodSections`: each segment's radius, each node's stiffness, the
+base slide's, and lumped masses (spheres fixed to a segment). The config's uniform rod is
+:func:`uniform_sections` (its MJCF is the same, byte for byte, as before sections existed); a branch file's
+(taper, knots, leaves and fruit) is :mod:`branchbench.sim.branch_compile`.
+
 The shape a chain is compiled in is its stress-free shape: each segment's frame is placed along the rest
 centreline, its z axis along the chord, its x axis transported without twist from the base.
 """
@@ -64,6 +69,38 @@ class BranchGeometry:
     def arc_length_m(self) -> np.ndarray:
         """Arc length of every node from the base (n_vertices,) [m]."""
         return self.ds_m * np.arange(self.n_vertices)
+
+
+@dataclass(frozen=True)
+class RodMass:
+    """A lumped mass on the chain (a leaf, flower or fruit), fixed to one segment."""
+
+    segment: int  # the segment that carries it
+    pos_in_segment_m: np.ndarray  # (3,) its centre in that segment's frame [m]
+    mass_kg: float
+    radius_m: float  # of the sphere drawn for it [m]
+
+
+@dataclass(frozen=True)
+class RodSections:
+    """What varies along the chain: each segment's radius and each node's stiffness, and lumped masses.
+
+    A uniform rod's is :func:`uniform_sections`; a branch file's, :mod:`branchbench.sim.branch_compile`.
+    """
+
+    radius_m: np.ndarray  # (n_segments,) each segment's cylinder radius [m] (its mass and its look)
+    density_kg_m3: float  # of the segments' wood [kg/m^3]
+    bending_n_m_rad: np.ndarray  # (n_segments,) each node's bend-x and bend-y hinge stiffness [N m/rad]
+    twist_n_m_rad: np.ndarray  # (n_segments,) each node's twist hinge stiffness [N m/rad]
+    axial_n_m: float  # the base slide's stiffness, the branch's E A / L to the grasp point [N/m]
+    masses: tuple[RodMass, ...] = ()
+
+
+def uniform_sections(branch: BranchConfig, geometry: BranchGeometry) -> RodSections:
+    """The sections of the config's uniform rod (radius ``branch.radius_m`` all along, no masses)."""
+    kb, kt = node_stiffness(branch, geometry)
+    radius = np.full(geometry.n_segments, branch.radius_m)
+    return RodSections(radius, branch.density_kg_m3, kb, kt, axial_stiffness(branch))
 
 
 def branch_geometry(branch: BranchConfig) -> BranchGeometry:
@@ -146,11 +183,9 @@ def axial_stiffness(branch: BranchConfig) -> float:
 def branch_xml(
     branch: BranchConfig, base_in_base_m: np.ndarray, rest_vertices_in_base: np.ndarray | None = None
 ) -> str:
-    """The chain as MJCF: nested segment bodies ``rod_i`` with hinges ``rod_bx_i``, ``rod_by_i``,
-    ``rod_tz_i``, a site ``v{i}`` at every node, ``grasp_point`` at the grasp node and ``tip`` at the end.
-
-    Compiled in ``rest_vertices_in_base`` (n_vertices, 3) [m] (the stress-free shape; its first chord must
-    start at the base), straight and vertical when None.
+    """The config's uniform rod as MJCF (:func:`chain_xml`), compiled in ``rest_vertices_in_base``
+    (n_vertices, 3) [m] (the stress-free shape; its first chord must start at the base), straight and
+    vertical from ``base_in_base_m`` when None.
 
     Raises:
         SimulationError: the rest shape does not have the chain's nodes, or two nodes coincide.
@@ -161,41 +196,51 @@ def branch_xml(
         verts = base + np.column_stack([np.zeros((geo.n_vertices, 2)), geo.arc_length_m])
     else:
         verts = np.asarray(rest_vertices_in_base, dtype=float)
-        if verts.shape != (geo.n_vertices, 3):
-            raise SimulationError(f"rest shape has {verts.shape} nodes, the rod {geo.n_vertices}")
+    return chain_xml(geo, uniform_sections(branch, geo), verts, branch.damping)
+
+
+def chain_xml(geo: BranchGeometry, sections: RodSections, verts: np.ndarray, damping: float) -> str:
+    """The chain as MJCF: nested segment bodies ``rod_i`` with hinges ``rod_bx_i``, ``rod_by_i``,
+    ``rod_tz_i``, a site ``v{i}`` at every node, ``grasp_point`` at the grasp node and ``tip`` at the end,
+    compiled stress-free on ``verts`` (n_vertices, 3) [m]; ``damping`` [s] is Rayleigh's (module docstring).
+
+    Raises:
+        SimulationError: the rest shape does not have the chain's nodes, or two nodes coincide.
+    """
+    if verts.shape != (geo.n_vertices, 3):
+        raise SimulationError(f"rest shape has {verts.shape} nodes, the rod {geo.n_vertices}")
     if (np.linalg.norm(np.diff(verts, axis=0), axis=1) < 1e-9).any():
         raise SimulationError("rest shape has two coincident nodes")
     frames = segment_frames(verts)
-    kb, kt = node_stiffness(branch, geo)
     opened = []
     for i in range(geo.n_segments):
-        opened.append(_segment_xml(branch, geo, verts, frames, i, kb[i], kt[i]))
+        opened.append(_segment_xml(sections, damping, geo, verts, frames, i))
     return "<mujoco><worldbody>" + "".join(opened) + "</body>" * geo.n_segments + "</worldbody></mujoco>"
 
 
 def _segment_xml(
-    branch: BranchConfig,
+    sections: RodSections,
+    c: float,
     geo: BranchGeometry,
     verts: np.ndarray,
     frames: np.ndarray,
     i: int,
-    kb: float,
-    kt: float,
 ) -> str:
-    """Segment ``i``'s body, opened (its children go inside), placed in its parent's frame."""
+    """Segment ``i``'s body, opened (its children go inside), placed in its parent's frame; ``c`` is the
+    Rayleigh damping [s]."""
     if i == 0:
         pos, rot = verts[0], frames[0]
     else:
         pos, rot = frames[i - 1].T @ (verts[i] - verts[i - 1]), frames[i - 1].T @ frames[i]
     w, x, y, z = _wxyz(rot)
     length = float(np.linalg.norm(verts[i + 1] - verts[i]))
-    c = branch.damping
+    kb, kt = sections.bending_n_m_rad[i], sections.twist_n_m_rad[i]
     joints = "".join(
         f'<joint name="{name}" type="hinge" axis="{axis}" stiffness="{k:.12g}" damping="{c * k:.12g}"/>'
         for name, axis, k in zip(hinge_names(i), ("1 0 0", "0 1 0", "0 0 1"), (kb, kb, kt), strict=True)
     )
     if i == 0:
-        ka = axial_stiffness(branch)
+        ka = sections.axial_n_m
         joints = (
             f'<joint name="{AXIAL_JOINT}" type="slide" axis="0 0 1" stiffness="{ka:.12g}" '
             f'damping="{c * ka:.12g}"/>' + joints
@@ -209,12 +254,22 @@ def _segment_xml(
         if geo.grasp_vertex == geo.n_segments:
             sites += f'<site name="{ROD_GRASP_SITE}" {end} size="0.006" group="3"/>'
     geom = (
-        f'<geom type="cylinder" fromto="0 0 0 0 0 {length:.12g}" size="{branch.radius_m:.12g}" '
-        f'density="{branch.density_kg_m3:.12g}" contype="0" conaffinity="0" rgba="0.45 0.3 0.15 1"/>'
+        f'<geom type="cylinder" fromto="0 0 0 0 0 {length:.12g}" size="{sections.radius_m[i]:.12g}" '
+        f'density="{sections.density_kg_m3:.12g}" contype="0" conaffinity="0" rgba="0.45 0.3 0.15 1"/>'
     )
+    geom += "".join(_mass_xml(m) for m in sections.masses if m.segment == i)
     return (
         f'<body name="{ROD_NAME}_{i}" pos="{pos[0]:.12g} {pos[1]:.12g} {pos[2]:.12g}" '
         f'quat="{w:.12g} {x:.12g} {y:.12g} {z:.12g}">{joints}{geom}{sites}'
+    )
+
+
+def _mass_xml(m: RodMass) -> str:
+    """A lumped mass: a sphere of its mass at its place in the segment (inertia of a solid sphere)."""
+    p = m.pos_in_segment_m
+    return (
+        f'<geom type="sphere" pos="{p[0]:.12g} {p[1]:.12g} {p[2]:.12g}" size="{m.radius_m:.12g}" '
+        f'mass="{m.mass_kg:.12g}" contype="0" conaffinity="0" rgba="0.8 0.2 0.3 1"/>'
     )
 
 
