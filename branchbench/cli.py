@@ -18,6 +18,7 @@ from typing import Annotated, Any
 
 import typer
 
+from branchbench.cli_branches import branches_app
 from branchbench.cli_errors import OneLineErrors, OneLineTyper, user_errors
 from branchbench.cli_options import (
     DEFAULT_CONFIG,
@@ -476,6 +477,7 @@ def config_init_cmd(
 
 
 app.add_typer(cache_app)
+app.add_typer(branches_app)
 config_app.command("keys")(config_keys_cmd)
 app.command("show")(show_cmd)
 app.command("compare")(compare_cmd)

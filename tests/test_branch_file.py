@@ -5,6 +5,7 @@ forms."""
 from __future__ import annotations
 
 import math
+import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -82,7 +83,7 @@ def test_the_shipped_examples_load_through_the_package() -> None:
     files = [p for p in shipped if p.name.endswith(".toml")]
     assert files, "no branch file is packaged"
     for p in files:
-        b = branch_from_dict(__import__("tomllib").loads(p.read_text()), p.name)
+        b = branch_from_dict(tomllib.loads(p.read_text()), p.name)
         assert compile_branch(b).geometry.n_segments >= 30
 
 
