@@ -171,3 +171,21 @@ def test_a_lumped_weight_at_the_tip_deflects_as_a_tip_load() -> None:
     w = RHO * math.pi * r**2 * G0  # [N/m]
     assert -z_bare == pytest.approx(w * L**4 / (8 * EI), rel=0.01)
     assert z_bare - z_loaded == pytest.approx(mass * G0 * L**3 / (3 * EI), rel=0.01)
+
+
+def test_a_grasp_inside_the_branch_leaves_a_free_tip() -> None:
+    """Grasped at 0.6 m: 30 segments of 2 cm to the grasp node, then as many as fit to the tip; the grasp
+    site sits on the centreline there (1e-12 m: the node is placed on it)."""
+    b = branch_from_dict(
+        _branch(centreline={"points_in_base_m": [[0, 0, 0], [0.4, 0.0, 0.1], [L, 0.1, 0.1]]})
+    )
+    c = compile_branch(b, grasp_arc_length_m=0.6)
+    n_tip = round((c.length_m - 0.6) / 0.02)
+    assert n_tip >= 10 and (c.geometry.grasp_vertex, c.geometry.n_vertices) == (30, 31 + n_tip)
+    m = mujoco.MjModel.from_xml_string(compiled_branch_xml(c, 0.05))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    grasp = d.site_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "grasp_point")]
+    assert np.abs(grasp - b.curve().points_at(np.array([0.6]))[0]).max() < 1e-12
+    with pytest.raises(ConfigError, match="not on the branch"):
+        compile_branch(b, grasp_arc_length_m=0.9)

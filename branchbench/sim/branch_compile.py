@@ -26,6 +26,7 @@ import numpy as np
 from scipy.integrate import quad
 
 from branchbench.config.branch_file import BranchFile, LumpedMass
+from branchbench.errors import ConfigError
 from branchbench.geometry.centreline import Centreline
 from branchbench.sim.branch_rod import (
     BranchGeometry,
@@ -144,8 +145,6 @@ def compile_branch(
     Raises:
         ConfigError: the grasp arc length is not on the branch.
     """
-    from branchbench.errors import ConfigError
-
     curve = branch.curve()
     grasp = curve.length_m if grasp_arc_length_m is None else grasp_arc_length_m
     if not 0.0 < grasp <= curve.length_m + 1e-12:
