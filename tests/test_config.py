@@ -163,10 +163,11 @@ def test_a_file_outside_extends_a_packaged_config_by_name(tmp_path: Path) -> Non
 def test_paths_in_a_config_are_relative_to_the_working_directory(tmp_path: Path, monkeypatch) -> None:
     """Every Path field is kept as written and means the same as --out: relative to where the command
     runs, whichever directory the config file is in (and for a packaged config)."""
-    assert set(PATH_FIELDS) == {"model.cache_dir", "safety_map.out_dir", "campaign.out_dir"}
+    assert set(PATH_FIELDS) == {"branch.file", "model.cache_dir", "safety_map.out_dir", "campaign.out_dir"}
     sub = tmp_path / "deep" / "configs"
     sub.mkdir(parents=True)
-    body = '[model]\ncache_dir = "c"\n[safety_map]\nout_dir = "s"\n[campaign]\nout_dir = "o"\n'
+    body = '[branch]\nfile = "b"\n[model]\ncache_dir = "c"\n'
+    body += '[safety_map]\nout_dir = "s"\n[campaign]\nout_dir = "o"\n'
     (sub / "x.toml").write_text(body)
     monkeypatch.chdir(tmp_path)
     cfg = load_config("deep/configs/x.toml")
@@ -208,7 +209,7 @@ def test_set_with_several_values_splits_outside_brackets_and_quotes() -> None:
         ("=3", "expected KEY=VALUE"),
         ("robot.speed=1", "unknown section 'robot' (sections: scene, branch"),
         ("branch=1", "a section, not a key"),
-        ("branch.radius=1", "unknown key (keys of branch: grasp_arc_length_m"),
+        ("branch.radius=1", "unknown key (keys of branch: file, grasp_arc_length_m"),
         ("branch.radius_m.x=1", "unknown key"),
         ("branch.radius_m=", "empty value"),
         ("branch.radius_m=-1", "--set branch.radius_m=-1 (branch.radius_m): Input should be greater than 0"),

@@ -11,12 +11,12 @@ Where a config comes from (:func:`~branchbench.config.load.load_config`): ``pape
 path. A file may start with ``extends = "other.toml"``: a path relative to the file itself, or a packaged
 config's name (``extends = "paper"``); its tables are merged over the other config's, key by key.
 
-**Paths inside a config** (:data:`~branchbench.config.overrides.PATH_FIELDS`: ``model.cache_dir``,
-``safety_map.out_dir``, ``campaign.out_dir``) are relative to the **working directory** of the command, like
-``--out`` and every other path on the command line; they are kept as written, so a config (and the
-``run.json`` that records it) means the same on any machine. The rule is the same for a packaged config, a
-file in ``configs/`` and a ``--set``: ``branchbench run-trials --config paper`` run from ``~/exp`` writes
-``~/exp/results/paper``. ``model.cache_dir`` is unset by default: every command then caches in the user
+**Paths inside a config** (:data:`~branchbench.config.overrides.PATH_FIELDS`: ``branch.file``,
+``model.cache_dir``, ``safety_map.out_dir``, ``campaign.out_dir``) are relative to the **working directory**
+of the command, like ``--out`` and every other path on the command line; they are kept as written, so a config
+(and the ``run.json`` that records it) means the same on any machine. The rule is the same for a packaged
+config, a file in ``configs/`` and a ``--set``: ``branchbench run-trials --config paper`` run from ``~/exp``
+writes ``~/exp/results/paper``. ``model.cache_dir`` is unset by default: every command then caches in the user
 cache (:mod:`branchbench.io.user_cache`: ``$BRANCHBENCH_CACHE_DIR``, else the platform's user cache
 directory), the one place outside the output directory that is written.
 

@@ -4,6 +4,7 @@ may not read: they perceive the branch instead).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
 from pydantic import Field
@@ -47,7 +48,17 @@ class SceneConfig(Section):
 
 
 class BranchConfig(Section):
-    """The elastic branch (a MuJoCo 1D flexcomp rod)."""
+    """The elastic branch: the config's uniform rod, or a branch file (``file``)."""
+
+    file: Path | None = Field(
+        None,
+        description="A branch file (configs/branches/*.toml) for the simulation to compile instead of the "
+        "uniform rod: its centreline (its first point is the branch base), r(s), wood, knots and masses, "
+        "settled under gravity; the trial's one start is its grasp point there, grasp_arc_length_m is "
+        "replaced by the file's length minus tip_length_m. The planners never read it: they get a scan "
+        "of the settled branch, the grasp point, and the nominal EI of youngs_modulus_pa and radius_m. "
+        "None: the uniform rod of the keys below.",
+    )
 
     grasp_arc_length_m: float = Field(
         2.0, gt=0, description="Arc length L from the clamped base to the grasp point [m]."

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import quad
 
-from branchbench.config.branch_file import BranchFile, LumpedMass
+from branchbench.config.branch_file import BranchFile, LumpedMass, load_branch_file
+from branchbench.config.world import BranchConfig
 from branchbench.errors import ConfigError
 from branchbench.geometry.centreline import Centreline
 from branchbench.sim.branch_rod import (
@@ -161,3 +162,26 @@ def compile_branch(
 def compiled_branch_xml(compiled: CompiledBranch, damping: float) -> str:
     """MJCF of a compiled branch, stress free on its centreline; ``damping`` [s] as ``branch.damping``."""
     return chain_xml(compiled.geometry, compiled.sections, compiled.rest_vertices_in_base, damping)
+
+
+def compile_config_file(branch: BranchConfig) -> CompiledBranch:
+    """The chain of the config's branch file (``branch.file``): ``branch.segments`` segments to the grasp
+    point, which is ``branch.tip_length_m`` short of the file's free tip along its centreline.
+
+    The simulation is the one reader of the file (the planners get a scan:
+    :mod:`branchbench.experiment.file_branch`).
+
+    Raises:
+        ConfigError: no file, a file that does not load, or a branch no longer than its free tip.
+    """
+    if branch.file is None:
+        raise ConfigError("branch.file is not set")
+    source = load_branch_file(branch.file)
+    length = source.curve().length_m
+    grasp = length - branch.tip_length_m
+    if grasp <= 0.0:
+        raise ConfigError(
+            f"branch.file: {branch.file} is {length:.4g} m long, no longer than branch.tip_length_m "
+            f"= {branch.tip_length_m} m (the free tip beyond the grasp point)"
+        )
+    return compile_branch(source, branch.segments, grasp)

@@ -29,6 +29,7 @@ from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.world import BranchConfig, SceneConfig
 from branchbench.errors import SimulationError
 from branchbench.sim.assets import example_robot_data_share, ur5_urdf_path
+from branchbench.sim.branch_compile import compile_config_file, compiled_branch_xml
 from branchbench.sim.branch_rod import (
     ROD_GRASP_SITE,
     ROD_NAME,
@@ -205,17 +206,29 @@ def compiled_vertices(scene: Scene) -> np.ndarray:
 def build_scene(cfg: ExperimentConfig, rest_vertices_in_base: np.ndarray | None = None) -> Scene:
     """Compose robot + branch + grasp constraints, compile, resolve ids.
 
+    With ``branch.file`` the branch is that file's
+    (:func:`branchbench.sim.branch_compile.compile_config_file`: stress-free on its centreline, based at
+    its first point) and ``rest_vertices_in_base`` is not used.
+
     Args:
         cfg: The experiment.
         rest_vertices_in_base: The branch's stress-free shape (n_vertices, 3) [m]; None: straight.
 
     Raises:
         SimulationError: the model does not compile.
+        ConfigError: the branch file does not load or is too short for its free tip.
     """
     robot = build_robot_spec(cfg.scene)
     geo = branch_geometry(cfg.branch)
+    base = np.array(cfg.scene.branch_base_in_base_m, dtype=float)
     try:  # MuJoCo's refusal (a branch too thin or too light to have a mass, say) names the values to change
-        branch = build_branch_spec(cfg.branch, cfg.scene, rest_vertices_in_base)
+        if cfg.branch.file is None:
+            branch = build_branch_spec(cfg.branch, cfg.scene, rest_vertices_in_base)
+        else:  # the file's chain, stress-free on its centreline, its base the centreline's first point
+            compiled = compile_config_file(cfg.branch)
+            branch = mujoco.MjSpec.from_string(compiled_branch_xml(compiled, cfg.branch.damping))
+            geo, rest_vertices_in_base = compiled.geometry, compiled.rest_vertices_in_base
+            base = compiled.rest_vertices_in_base[0].copy()
         frame = robot.worldbody.add_frame()
         robot.attach(branch, frame=frame, prefix=BRANCH_PREFIX)
         _add_grasp_equalities(robot, cfg.scene.constraint_timeconst_s)
@@ -233,7 +246,7 @@ def build_scene(cfg: ExperimentConfig, rest_vertices_in_base: np.ndarray | None 
         model=model,
         ids=ids,
         geometry=geo,
-        branch_base_in_base_m=np.array(cfg.scene.branch_base_in_base_m, dtype=float),
+        branch_base_in_base_m=base,
         grasp_offset_m=cfg.scene.grasp_offset_m,
         joint_names=ARM_JOINTS,
         rest_vertices_in_base=None if rest_vertices_in_base is None else np.array(rest_vertices_in_base),

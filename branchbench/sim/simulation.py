@@ -34,6 +34,7 @@ from branchbench.sim.branch_rod import (
 from branchbench.sim.follow import FollowRun
 from branchbench.sim.force_stop import ForceStop
 from branchbench.sim.kinematics import Kinematics
+from branchbench.sim.rest_settle import SettledRod, settle_rod
 from branchbench.sim.results import FollowResult, StartState
 from branchbench.sim.scene import Scene, build_scene, check_warnings, compiled_vertices
 from branchbench.sim.sensing import ForceSensor
@@ -58,9 +59,12 @@ class Simulation:
     Use :meth:`build`. Attributes ``model`` and ``data`` are the MuJoCo model and state.
     """
 
-    def __init__(self, cfg: ExperimentConfig, scene: Scene, rng: np.random.Generator) -> None:
+    def __init__(
+        self, cfg: ExperimentConfig, scene: Scene, rng: np.random.Generator, settled: SettledRod | None = None
+    ) -> None:
         self.cfg = cfg
         self.scene = scene
+        self.settled = settled  # a branch file's branch at rest under gravity: where trials find it
         self.model = scene.model
         self.data = mujoco.MjData(self.model)
         self.kin = Kinematics()
@@ -105,8 +109,12 @@ class Simulation:
         ``rest_vertices_in_base`` (n_vertices, 3) [m] is the branch's stress-free shape (one simulation per
         start when ``branch.rest_shape = "start"``, see
         :func:`branchbench.sim.branch_rod.rod_vertices_on_curve`); None compiles the straight branch.
+        With ``branch.file`` the file's branch is compiled and settled under gravity once
+        (:func:`branchbench.sim.rest_settle.settle_rod`): every trial starts from that rest.
         """
-        return cls(cfg, build_scene(cfg, rest_vertices_in_base), rng)
+        scene = build_scene(cfg, rest_vertices_in_base)
+        settled = None if cfg.branch.file is None else settle_rod(scene, cfg)
+        return cls(cfg, scene, rng, settled)
 
     # ------------------------------------------------------------------ state accessors
     @property
@@ -227,19 +235,26 @@ class Simulation:
         """Put the rod at the start: its compiled rest shape, or (straight rest) on the model's curve."""
         model_pts, zone = self._model_shape(p_grasp_in_base)
         rest = self.scene.rest_vertices_in_base
+        if self.settled is not None:  # a branch file: at rest under gravity, as it was settled
+            self._check_at_rest(self.settled.p_grasp_in_base, p_grasp_in_base)
+            self.data.qpos[self.settled.qpos_adr] = self.settled.qpos
+            return model_pts, zone
         if rest is not None:
-            g = self.scene.geometry.grasp_vertex
-            if np.linalg.norm(rest[g] - p_grasp_in_base) > 1e-3:
-                raise SimulationError(
-                    "this simulation's branch is at rest with its grasp point at "
-                    f"{np.round(rest[g], 4).tolist()}"
-                    f", not at the start {np.round(p_grasp_in_base, 4).tolist()}: build one per start"
-                )
+            self._check_at_rest(rest[self.scene.geometry.grasp_vertex], p_grasp_in_base)
             return model_pts, zone  # qpos0 is the compiled (rest) shape
         verts = rod_vertices_on_curve(model_pts, self.scene.geometry, self.cfg.branch.grasp_arc_length_m)
         angles = hinge_angles_on_curve(self._compiled_frames, verts)
         self.data.qpos[self.scene.ids.hinge_qpos] = angles
         return model_pts, zone
+
+    @staticmethod
+    def _check_at_rest(p_rest_in_base: np.ndarray, p_grasp_in_base: np.ndarray) -> None:
+        if np.linalg.norm(p_rest_in_base - p_grasp_in_base) > 1e-3:
+            raise SimulationError(
+                "this simulation's branch is at rest with its grasp point at "
+                f"{np.round(p_rest_in_base, 4).tolist()}"
+                f", not at the start {np.round(p_grasp_in_base, 4).tolist()}: build one per start"
+            )
 
     def reset_to_start(
         self, p_grasp_in_base: np.ndarray, quat_xyzw: np.ndarray, *, rng: np.random.Generator | None = None
