@@ -71,7 +71,7 @@ def trial_specs(
         if v not in variant_registry.registry():
             names = ", ".join(variant_registry.names())
             raise ConfigError(f"--variants: unknown variant {v!r} (valid: {names})")
-    n_starts = len(c.starts_m)
+    n_starts = len(c.starts_m) if cfg.branch.file is None else 1  # a branch file's one start: its grasp point
     starts = list(starts or range(1, n_starts + 1))
     for s in starts:
         if not 1 <= s <= n_starts:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from branchbench.config.experiment import ExperimentConfig
-from branchbench.experiment.task import StartTask
+from branchbench.experiment.task import RestBranch, StartTask
 from branchbench.geometry.orientation import quat_xyzw_to_matrix
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.scan import RestFit, fit_rest_shape, scan_centreline
@@ -26,7 +26,11 @@ SCAN_STREAM = 0x5CA7
 
 def perceive_rest(cfg: ExperimentConfig, model: BranchModel, start_task: StartTask) -> RestFit:
     """The rest shape the planners of ``start_task`` believe: the model's fit to a noisy scan of it."""
-    rest = start_task.rest
+    return perceive_branch(cfg, model, start_task.rest)
+
+
+def perceive_branch(cfg: ExperimentConfig, model: BranchModel, rest: RestBranch) -> RestFit:
+    """The model's fit to a noisy scan of ``rest.points_in_base`` (the branch as it stands at the start)."""
     rng = np.random.default_rng((cfg.campaign.seed, SCAN_STREAM, rest.start))
     scan = scan_centreline(rest.points_in_base, cfg.perception.noise_m, rng, cfg.perception.spacing_m)
     tangent = None  # a clamping gripper knows the branch's tangent at the grasp: its jaw axis, -x_tool

@@ -4,6 +4,8 @@ A campaign worker, ``execute``, ``plan`` and the benchmarks run trials on a :cla
 one place and in this order:
 
 1. the task geometry (each start's natural branch, start and goal orientations, camera), at construction;
+   with ``branch.file``, first the branch settled in the simulation and what the robot sees of it, which
+   replaces the config's branch base, arc length and starts (:mod:`branchbench.experiment.file_branch`);
 2. per start, on its first trial, a :class:`StartKit` (:func:`build_start_kit`): the safety map (one for
    the paper's straight-rest model, shared by every start; one per start with ``model.rest = "start"``), a
    planner per variant, the predictive planner's task field and wrist model, and the rest shape they
@@ -11,7 +13,8 @@ one place and in this order:
 3. per start and branch stiffness, on first use, a compiled simulation (with ``branch.rest_shape = "start"``
    the rod is compiled at rest in that start's shape: MuJoCo's bending reference is the compiled shape).
    The simulation side (MuJoCo, the rod, the viewer topics) is imported only then: ``branchbench plan``
-   builds a rig for its planners alone and never loads it.
+   builds a rig for its planners alone and never loads it (unless ``branch.file`` is set: the branch
+   must be settled to be seen).
 
 Then it hands over: a trial (:func:`~branchbench.experiment.trial.run_trial`) gets the simulation, its
 variant's planner, the task and a fresh predictor as arguments, and never calls back into the rig.
@@ -31,6 +34,7 @@ from branchbench.config import variants
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.variants import Variant
 from branchbench.errors import BranchbenchError, NoPlanError
+from branchbench.experiment.file_branch import BranchSighting, sight_branch, sighted_config, sighted_rest
 from branchbench.experiment.perception import perceive_rest
 from branchbench.experiment.task import StartTask, TaskGeometry, build_task, config_at, start_task_at
 from branchbench.experiment.trial_result import TrialResult, unstarted_result
@@ -193,7 +197,7 @@ def prebuild_dense_maps(rig: TrialRig) -> list[str]:
 
 def rest_vertices_for(cfg: ExperimentConfig, start_task: StartTask) -> np.ndarray | None:
     """The rod's stress-free shape for a start (n_vertices, 3) [m]; None: a straight rod."""
-    if cfg.branch.rest_shape != "start":
+    if cfg.branch.rest_shape != "start" or cfg.branch.file is not None:  # a file: compiled on its own
         return None
     from branchbench.sim.branch_rod import branch_geometry, rod_vertices_on_curve
 
@@ -217,6 +221,10 @@ class TrialRig:
         model: BranchModel | None = None,
         variant_names: Sequence[str] | None = None,
     ) -> None:
+        self.sighting: BranchSighting | None = None  # a branch file's branch as the robot sees it
+        if cfg.branch.file is not None:
+            self.sighting = sight_branch(cfg)
+            cfg = sighted_config(cfg, self.sighting)
         self.cfg = cfg
         self.model = model or BranchModel(cfg.model)
         names = (*cfg.campaign.variants, cfg.planner.variant) if variant_names is None else variant_names
@@ -226,7 +234,8 @@ class TrialRig:
         self.task_error: BranchbenchError | None = None
         self._task: TaskGeometry | None = None
         try:
-            self._task = build_task(cfg, self.model)
+            rests = None if self.sighting is None else [sighted_rest(cfg, self.model, self.sighting)]
+            self._task = build_task(cfg, self.model, rests)
         except BranchbenchError as err:
             self.task_error = err
         self._shared_map: SafetyMap | None = None

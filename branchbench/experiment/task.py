@@ -200,11 +200,14 @@ def aim_rotation(
     return R
 
 
-def build_task(cfg: ExperimentConfig, model: BranchModel | None = None) -> TaskGeometry:
+def build_task(
+    cfg: ExperimentConfig, model: BranchModel | None = None, rests: list[RestBranch] | None = None
+) -> TaskGeometry:
     """The task of ``cfg``: natural branches, camera, goal orientations (a few model solves).
 
-    ``model`` is the paper's model of ``cfg.model`` (built when not given); the rest shapes always come from
-    its straight-rest solution at each start, whatever ``model.rest`` says.
+    ``model`` is the paper's model of ``cfg.model`` (built when not given); the rest shapes come from its
+    straight-rest solution at each start, whatever ``model.rest`` says, unless ``rests`` gives the branch
+    at every start (a branch file's, as the robot perceives it: :mod:`branchbench.experiment.file_branch`).
 
     Raises:
         NoPlanError: the goal is out of the branch's reach.
@@ -214,7 +217,7 @@ def build_task(cfg: ExperimentConfig, model: BranchModel | None = None) -> TaskG
     t = cfg.task
     goal = np.asarray(cfg.campaign.goal_m, dtype=float)
     n_tool = unit(np.asarray(t.flower_normal_in_tool, dtype=float))
-    rests = start_branches(model, cfg)
+    rests = start_branches(model, cfg) if rests is None else rests
     for r in rests:
         _check_goal_in_reach(cfg, goal, r.base_in_base_m)
     R_nat = [_natural_goal_rotation(model, cfg, r) for r in rests]
