@@ -193,3 +193,14 @@ def test_one_trial_runs_on_a_branch_file(tmp_path: Path, monkeypatch: pytest.Mon
     curve = source.curve()
     p_free = curve.points_at(np.array([curve.length_m - 0.10]))[0]
     assert 0.0 < p_free[2] - settled[2] < 0.04 and math.dist(settled, p_free) < 0.04
+
+
+def test_a_branch_file_refuses_the_e_jitter(smoke_cfg: ExperimentConfig) -> None:
+    """The jitter scales the config's E, which the file's branch does not have: refused at load."""
+    from branchbench.config.overrides import apply_sets, parse_set
+    from branchbench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="branch.file: campaign.youngs_modulus_jitter"):
+        apply_sets(
+            smoke_cfg, [parse_set(f"branch.file={APPLE}"), parse_set("campaign.youngs_modulus_jitter=0.1")]
+        )

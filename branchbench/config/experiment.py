@@ -53,7 +53,17 @@ class ExperimentConfig(Section):
                 f"has {len(self.campaign.starts_m)} starts"
             )
         self._check_predictive()
+        self._check_branch_file()
         return self
+
+    def _check_branch_file(self) -> None:
+        """A branch file's wood is the file's: the E jitter and the goal oracle change the config's E."""
+        c = self.campaign
+        if self.branch.file is not None and (c.youngs_modulus_jitter > 0 or c.goal_oracle):
+            raise ValueError(
+                "branch.file: campaign.youngs_modulus_jitter and campaign.goal_oracle act on the config's "
+                "branch.youngs_modulus_pa, not the file's wood; set them to 0 and false"
+            )
 
     def _check_predictive(self) -> None:
         """A force-predicting planner predicts the branch's load from its rest shape; a sensor tared on a
