@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from branchbench.errors import AmbiguousInputError, InputFileError
+from branchbench.io.in_order import InOrder
 from branchbench.io.log_decode import (
     EVENT_COLUMNS,
     POSE_COLUMNS,
@@ -140,6 +141,14 @@ class _Decoded:
     skipped: int = 0
     received: int = 0
     pending: RawChannel | None = None
+    cid: int = -1
+    rows: int = 0
+    order: InOrder = field(default_factory=InOrder)
+
+
+BatchHandler = Callable[[int, str, str, pd.DataFrame], None]
+"""Called by :func:`stream_log` with (a kept channel's id, its topic, its kind: "wrench", "pose", "joints"
+or "events", decoded rows in time order)."""
 
 
 class _Collector:
@@ -147,8 +156,9 @@ class _Collector:
     kept channel as it comes (the raw bytes are dropped after it), so that memory holds the decoded tables,
     never the file."""
 
-    def __init__(self, wanted: set[str] | None) -> None:
+    def __init__(self, wanted: set[str] | None, on_batch: BatchHandler | None = None) -> None:
         self.wanted = wanted
+        self.on_batch = on_batch
         # Types read_log may find by type when their standard topic is absent (a bag from another driver).
         self.wanted_types = {short_type_name(TOPIC_TYPES[t]) for t in wanted or () if t in _BY_TYPE_TOPICS}
         self.topics: dict[str, str] = {}
@@ -165,7 +175,7 @@ class _Collector:
         by_type = wanted is None or short_type_name(ch.schema_name) in self.wanted_types
         if not (by_type or (wanted is not None and ch.topic in wanted)):
             return False
-        self.decoded[cid] = _Decoded(ch.topic, ch.schema_name, kind)
+        self.decoded[cid] = _Decoded(ch.topic, ch.schema_name, kind, cid=cid)
         return True
 
     def messages(self, cid: int, ch: RawChannel) -> None:
@@ -181,9 +191,11 @@ class _Collector:
             self._decode(d)
 
     def finish(self) -> None:
-        """Decode what is still pending (after the scan)."""
+        """Decode what is still pending (after the scan), and hand on the rows held back for order."""
         for d in self.decoded.values():
             self._decode(d)
+            if self.on_batch is not None and d.kind != "plan":
+                self._hand_on(d, d.order.flush())
 
     def _decode(self, d: _Decoded) -> None:
         ch, d.pending = d.pending, None
@@ -191,16 +203,27 @@ class _Collector:
             return
         skipped = [0]
         if d.kind == "wrench":
-            d.parts.append(decode_stamped(ch, 6, WRENCH_COLUMNS[1:-1], skipped))
+            part = decode_stamped(ch, 6, WRENCH_COLUMNS[1:-1], skipped)
         elif d.kind == "pose":
-            d.parts.append(decode_stamped(ch, 7, POSE_COLUMNS[1:-1], skipped))
+            part = decode_stamped(ch, 7, POSE_COLUMNS[1:-1], skipped)
         elif d.kind == "joints":
-            d.parts.append(decode_joint_states(ch, skipped))
+            part = decode_joint_states(ch, skipped)
         elif d.kind == "plan":
+            part = None
             d.parts.extend(decode_paths(ch, skipped))
         else:
-            d.parts.append(decode_events(ch, skipped))
+            part = decode_events(ch, skipped)
         d.skipped += skipped[0]
+        if part is not None:
+            d.rows += len(part)
+            if self.on_batch is None:
+                d.parts.append(part)
+            else:
+                self._hand_on(d, d.order.push(part))
+
+    def _hand_on(self, d: _Decoded, rows: pd.DataFrame | None) -> None:
+        if rows is not None and len(rows) and self.on_batch is not None:
+            self.on_batch(d.cid, d.topic, d.kind, rows)
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         self.meta[name] = values
@@ -307,43 +330,131 @@ def read_log(
         AmbiguousInputError: several WrenchStamped topics and no rule to choose (see above).
     """
     path = Path(path)
-    wrench_topic = wrench_topic if wrench_topic is not None else _WRENCH_TOPIC_CHOICE.get()
-    _check_mcap(path)
-    wanted = None if topics is None else set(topics) | ({wrench_topic} if wrench_topic else set())
-    book = _Collector(wanted)
-    try:
-        damage, too_large = scan_file(path, book)
-        book.finish()
-    except OSError as err:
-        raise InputFileError(f"{path}: cannot read: {err}") from None
-    want_wrench = wanted is None or WRENCH_TOPIC in wanted or wrench_topic is not None
-    wrench_d = book.pick_wrench(wrench_topic, path) if want_wrench else None
+    book, damage, too_large, picked = _scan(path, topics, wrench_topic, tool_pose_topic, grasp_pose_topic)
+    wrench_d, plan_d = picked["wrench"], picked["plan"]
     wrench = _table(wrench_d, WRENCH_COLUMNS)
-    picked = [
-        wrench_d,
-        tool_d := book.pick(tool_pose_topic, POSE_TYPE, False),
-        grasp_d := book.pick(grasp_pose_topic, POSE_TYPE, False),
-        js_d := book.pick(JOINT_STATES_TOPIC, JOINT_STATE_TYPE, True),
-        plan_d := book.pick(PLAN_TOPIC, PATH_TYPE, True),
-        ev_d := book.pick(EVENTS_TOPIC, STRING_TYPE, True),
-    ]
     paths = sorted(plan_d.parts, key=lambda item: item[0]) if plan_d is not None else []
     return TrialRecord(
         path=path,
         wrench=wrench,
-        tool_pose=_table(tool_d, POSE_COLUMNS),
-        grasp_pose=_table(grasp_d, POSE_COLUMNS),
-        joint_states=_table(js_d, ()),
+        tool_pose=_table(picked["tool_pose"], POSE_COLUMNS),
+        grasp_pose=_table(picked["grasp_pose"], POSE_COLUMNS),
+        joint_states=_table(picked["joint_states"], ()),
         paths=paths,
-        events=_table(ev_d, EVENT_COLUMNS),
+        events=_table(picked["events"], EVENT_COLUMNS),
         topics=book.topics,
         metadata=book.meta,
         truncated=bool(damage),
-        skipped_messages=sum(d.skipped for d in picked if d is not None) + too_large,
+        skipped_messages=sum(d.skipped for d in picked.values() if d is not None) + too_large,
         wrench_topic=wrench_d.topic if wrench_d is not None and len(wrench) else "",
         damage=damage,
         wrench_undecoded=wrench_d.skipped if wrench_d is not None else 0,
     )
 
 
-__all__ = ["LIST_CAP", "TrialRecord", "capped", "read_log", "wrench_topic_choice"]
+def _scan(
+    path: Path,
+    topics: Iterable[str] | None,
+    wrench_topic: str | None,
+    tool_pose_topic: str,
+    grasp_pose_topic: str,
+    on_batch: BatchHandler | None = None,
+) -> tuple[_Collector, str, int, dict[str, _Decoded | None]]:
+    """Scan ``path``: (the collector, the damage, messages too large, the channel picked per role)."""
+    wrench_topic = wrench_topic if wrench_topic is not None else _WRENCH_TOPIC_CHOICE.get()
+    _check_mcap(path)
+    wanted = None if topics is None else set(topics) | ({wrench_topic} if wrench_topic else set())
+    book = _Collector(wanted, on_batch)
+    try:
+        damage, too_large = scan_file(path, book)
+        book.finish()
+    except OSError as err:
+        raise InputFileError(f"{path}: cannot read: {err}") from None
+    want_wrench = wanted is None or WRENCH_TOPIC in wanted or wrench_topic is not None
+    picked = {
+        "wrench": book.pick_wrench(wrench_topic, path) if want_wrench else None,
+        "tool_pose": book.pick(tool_pose_topic, POSE_TYPE, False),
+        "grasp_pose": book.pick(grasp_pose_topic, POSE_TYPE, False),
+        "joint_states": book.pick(JOINT_STATES_TOPIC, JOINT_STATE_TYPE, True),
+        "plan": book.pick(PLAN_TOPIC, PATH_TYPE, True),
+        "events": book.pick(EVENTS_TOPIC, STRING_TYPE, True),
+    }
+    return book, damage, too_large, picked
+
+
+@dataclass(frozen=True)
+class StreamedLog:
+    """What :func:`stream_log` found besides the rows it handed on (see :class:`TrialRecord`).
+
+    Attributes:
+        picked: The channel id per role ("wrench", "tool_pose", "grasp_pose", "joint_states", "events")
+            that :func:`read_log` would read that table from; a role without a channel is absent.
+        rows: Decoded rows per role in ``picked`` (the length of :func:`read_log`'s table).
+        late: Rows of the picked channels handed on out of time order (stamped earlier than a row handed on
+            before them, by more than :data:`branchbench.io.in_order.HOLD_ROWS` rows); 0: the order of
+            every picked channel is :func:`read_log`'s.
+    """
+
+    path: Path
+    picked: dict[str, int]
+    rows: dict[str, int]
+    late: int
+    topics: dict[str, str]
+    metadata: dict[str, dict[str, str]]
+    truncated: bool
+    skipped_messages: int
+    wrench_topic: str
+    damage: str
+    wrench_undecoded: int
+
+
+def stream_log(
+    path: str | Path,
+    topics: Iterable[str],
+    on_batch: BatchHandler,
+    *,
+    wrench_topic: str | None = None,
+    tool_pose_topic: str = TOOL_POSE_TOPIC,
+    grasp_pose_topic: str = GRASP_POSE_TOPIC,
+) -> StreamedLog:
+    """Read a log as :func:`read_log` does, but hand each kept channel's decoded rows to ``on_batch`` in
+    time order (:class:`branchbench.io.in_order.InOrder`) instead of keeping them: memory holds one chunk
+    and a few batches per channel, whatever the number of messages. Plans (/plan) are not handed on.
+
+    ``on_batch`` sees every kept channel, also those no role picks (a second WrenchStamped topic, say);
+    only at the end does :attr:`StreamedLog.picked` say which channel is which table.
+
+    Raises:
+        InputFileError, AmbiguousInputError: as :func:`read_log`.
+    """
+    path = Path(path)
+    book, damage, too_large, found = _scan(
+        path, topics, wrench_topic, tool_pose_topic, grasp_pose_topic, on_batch
+    )
+    picked = {role: d for role, d in found.items() if d is not None and role != "plan"}
+    wrench_d = found["wrench"]
+    return StreamedLog(
+        path=path,
+        picked={role: d.cid for role, d in picked.items()},
+        rows={role: d.rows for role, d in picked.items()},
+        late=sum(d.order.late for d in picked.values()),
+        topics=book.topics,
+        metadata=book.meta,
+        truncated=bool(damage),
+        skipped_messages=sum(d.skipped for d in found.values() if d is not None) + too_large,
+        wrench_topic=wrench_d.topic if wrench_d is not None and wrench_d.rows else "",
+        damage=damage,
+        wrench_undecoded=wrench_d.skipped if wrench_d is not None else 0,
+    )
+
+
+__all__ = [
+    "LIST_CAP",
+    "BatchHandler",
+    "StreamedLog",
+    "TrialRecord",
+    "capped",
+    "read_log",
+    "stream_log",
+    "wrench_topic_choice",
+]
