@@ -13,7 +13,9 @@
 
 Every figure takes a variant's colour, line style and marker from the registry; outcomes are markers.
 
-MCAP logs are read only through :func:`branchbench.io.log_reader.read_log`.
+MCAP logs are streamed through :func:`branchbench.report.bag_reduce.reduce_bag` (force traces and executed
+paths of bounded size, whatever the log's length) and, for the /plan messages only,
+:func:`branchbench.io.log_reader.read_log`.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from branchbench.io.topics import (
     WRENCH_TOPIC,
 )
 from branchbench.report import paper_data
+from branchbench.report.bag_reduce import reduce_bag
 from branchbench.report.table_i import ordered_variants
 
 OUTCOME_MARKERS = {
@@ -160,10 +163,10 @@ def forces_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
             ax.set_title(f"({letters[i % 10]}) {variant}")
             _placeholder(ax, "no MCAP log")
             continue
-        rec = read_log(row["log_path"], topics=[WRENCH_TOPIC, EVENTS_TOPIC])
-        t0 = rec.start_time_s
-        t = rec.wrench["t_s"].to_numpy() - t0
-        f = rec.wrench[["fx", "fy", "fz"]].to_numpy()
+        bag = reduce_bag(row["log_path"], ctx, topics=[WRENCH_TOPIC, EVENTS_TOPIC], trace=True)
+        t0 = bag.start_time_s
+        t_s, f, norm = bag.force.trace or (np.zeros(0), np.zeros((0, 3)), np.zeros(0))
+        t = t_s - t0
         ax.axhspan(-ctx.threshold_n, ctx.threshold_n, color="tab:green", alpha=0.12, lw=0)
         for sign in (1, -1):
             ax.axhline(sign * ctx.threshold_n, color="tab:green", lw=0.8)
@@ -171,10 +174,9 @@ def forces_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         for j, name in enumerate(("fx", "fy", "fz")):
             ax.plot(t, f[:, j], color=AXIS_COLOURS[name], lw=1.0, label=name.replace("f", "F_"))
         if len(f):
-            ax.plot(t, np.linalg.norm(f, axis=1), color="0.3", lw=0.8, ls=":", label="|F|")
-        for te, ev in rec.parsed_events():
-            if ev.kind in ("replan", "slip"):
-                ax.axvline(te - t0, color="tab:red" if ev.kind == "slip" else "0.6", lw=0.6, ls="-.")
+            ax.plot(t, norm, color="0.3", lw=0.8, ls=":", label="|F|")
+        for te, kind in bag.events.marks:
+            ax.axvline(te - t0, color="tab:red" if kind == "slip" else "0.6", lw=0.6, ls="-.")
         peak = _peak(pd.DataFrame([row]), ctx.threshold_mode).iloc[0]
         ax.set_title(
             f"({letters[i % 10]}) {variant}: start {row['start']}, trial {row['trial']}\n"
@@ -262,10 +264,11 @@ def _downsample(p: np.ndarray) -> np.ndarray:
     return p[idx]
 
 
-def _executed_path(rec: TrialRecord, ctx: Any) -> np.ndarray:
-    from branchbench.report.bags import executed_path_in_base
-
-    return executed_path_in_base(rec, ctx)[1]
+def _executed_path(log: str | Path, ctx: Any) -> np.ndarray:
+    """The executed grasp-point path of a log, evenly thinned to at most
+    :data:`~branchbench.report.bounded.TRACE_BUCKETS` + 1 points while it streams (k, 3) [m]."""
+    points = reduce_bag(log, ctx, topics=_PATH_TOPICS, trace=True).pose.points
+    return points if points is not None else np.zeros((0, 3))
 
 
 _PATH_TOPICS = [GRASP_POSE_TOPIC, TOOL_POSE_TOPIC, JOINT_STATES_TOPIC]
@@ -277,7 +280,7 @@ def _pick_replanned(trials: pd.DataFrame) -> tuple[pd.Series, TrialRecord] | Non
     fa = pref if not pref.empty else fa
     fa = fa.assign(_ok=fa["success"].astype(bool), _r=pd.to_numeric(fa["replans"], errors="coerce").fillna(0))
     for _, row in fa.sort_values(["_ok", "_r"], ascending=[False, False], kind="stable").iterrows():
-        rec = read_log(row["log_path"], topics=[PLAN_TOPIC, GRASP_POSE_TOPIC, TOOL_POSE_TOPIC])
+        rec = read_log(row["log_path"], topics=[PLAN_TOPIC])
         if rec.paths:
             return row, rec
     return None
@@ -305,7 +308,7 @@ def replanned_paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, lw=1.2, marker=".", ms=3, label=label)
         for ax in (ax2, axz):
             ax.plot(p[:, 0], p[:, 2], color=colour, lw=1.2, marker=".", ms=3)
-    ex = _downsample(_executed_path(rec, ctx))
+    ex = _downsample(_executed_path(row["log_path"], ctx))
     g = ctx.goal_m
     circle = np.linspace(0, 2 * np.pi, 100)
     for ax in (ax2, axz):
@@ -365,8 +368,7 @@ def paths_figure(trials: pd.DataFrame, ctx: Any, path: Path) -> Path:
         # One collection per panel (not one Line3D per trial): 150 trials draw as 5 artists.
         lines, colours, styles = [], [], []
         for _, row in rows.iterrows():
-            rec = read_log(row["log_path"], topics=_PATH_TOPICS)
-            p = _downsample(_executed_path(rec, ctx))  # (k, 3) [m]
+            p = _downsample(_executed_path(row["log_path"], ctx))  # (k, 3) [m]
             if len(p) > 1:
                 lines.append(p)
                 colours.append(variant_colour(row["variant"]))
