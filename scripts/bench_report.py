@@ -8,7 +8,7 @@ and /grasp_pose at 500 Hz, an outcome event):
 - ``sparse``: the trial after a 1 GiB attachment record that is a hole in the file (no disk used);
 
 and ``samples``: 1 GiB of the topics the report reads, /wrench and /grasp_pose at 500 Hz and /joint_states
-(the six arm joints) at 125 Hz, about 2 hours of one trial, about 7.6 million messages. Its records are
+(the six arm joints) at 125 Hz, about 1.9 hours of one trial, about 7.8 million messages. Its records are
 written with numpy from one template message per topic (:func:`write_samples_bag`), unchunked.
 
 Each ``report`` runs in a fresh process (``python -m branchbench report BAGDIR --out ...``); its peak
