@@ -103,8 +103,9 @@ def safety_map_cmd(
     """Classify random grasp end-points into safe / caution / risky zones (paper Fig. 4).
 
     Writes safety_map.csv (x, z [m], zone, energy_over_EI [1/m], fx/fz_over_EI [1/m^2], solve_ms),
-    safety_map.png, branch_shapes.png (Fig. 2a), dense_map.npz (the lookup map over r/L, z/L, cached
-    in the user cache) and safety_map.json (config, seed, versions).
+    safety_map.png, branch_shapes.png (Fig. 2a), dense_map.npz (the lookup map over r/L, z/L) and
+    safety_map.json (config, seed, versions). The dense map and the solved end-points are cached in the
+    user cache, so the same settings into a new directory solve nothing.
     """
     with user_errors():
         from branchbench.config.overrides import with_default_cache
