@@ -35,6 +35,14 @@ def table(run_dir: Path) -> pd.DataFrame:
     return pd.read_csv(run_dir / TRIALS_CSV).drop(columns=TIMING)
 
 
+def first_trials(run_dir: Path) -> pd.DataFrame:
+    """The rows of trial 1 (every variant and start: 8 of the smoke campaign's 16), in the table's order.
+    The fault tests run these 8 (``--trials 1``) and compare them with the smoke run's: every variant,
+    both starts and the replanning trials are in it, at half the cost of the whole campaign."""
+    t = table(run_dir)
+    return t[t["trial"] == 1].reset_index(drop=True)
+
+
 @pytest.fixture(scope="module")
 def tmp_module(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("campaign")
@@ -124,8 +132,8 @@ def test_a_busy_machine_gives_the_same_rows(smoke_run: Path, tmp_module: Path) -
 def test_two_workers_give_the_same_table(smoke_run: Path, tmp_module: Path) -> None:
     cfg = smoke_cfg(tmp_module)
     out = tmp_module / "two"
-    run_campaign(cfg, out, trial_specs(cfg), workers=2)
-    pd.testing.assert_frame_equal(table(out), table(smoke_run), check_dtype=False)
+    run_campaign(cfg, out, trial_specs(cfg, trials=1), workers=2)
+    pd.testing.assert_frame_equal(table(out), first_trials(smoke_run), check_dtype=False)
 
 
 def test_rerun_skips_finished_trials(smoke_run: Path, tmp_module: Path) -> None:
@@ -145,6 +153,7 @@ def test_resume_after_sigkill_matches_uninterrupted(smoke_run: Path, tmp_module:
     cfg_file = tmp_module / "smoke_cached.toml"
     cfg_file.write_text(f'extends = "{SMOKE.resolve()}"\n[model]\ncache_dir = "{tmp_module / "cache"}"\n')
     cmd = [sys.executable, "-m", "branchbench", "run-trials", "--config", str(cfg_file), "--out", str(out)]
+    cmd += ["--trials", "1"]
     proc = subprocess.Popen(
         [*cmd, "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
@@ -156,11 +165,11 @@ def test_resume_after_sigkill_matches_uninterrupted(smoke_run: Path, tmp_module:
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     n_before = len(pd.read_csv(out / TRIALS_CSV))
-    assert 3 <= n_before < 16
+    assert 3 <= n_before < 8
     done = subprocess.run([*cmd, "--workers", "2"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert f"{n_before} already done" in done.stdout
-    pd.testing.assert_frame_equal(table(out), table(smoke_run), check_dtype=False)
+    pd.testing.assert_frame_equal(table(out), first_trials(smoke_run), check_dtype=False)
 
 
 def test_dask_local_cluster(smoke_run: Path, tmp_module: Path) -> None:
@@ -226,6 +235,7 @@ def test_ctrl_c_stops_within_seconds_and_keeps_finished_trials(tmp_module: Path)
     cfg_file = tmp_module / "smoke_ctrlc.toml"
     cfg_file.write_text(f'extends = "{SMOKE.resolve()}"\n[model]\ncache_dir = "{tmp_module / "cache"}"\n')
     cmd = [sys.executable, "-m", "branchbench", "run-trials", "--config", str(cfg_file), "--out", str(out)]
+    cmd += ["--trials", "1"]  # 8 trials: every variant and start
 
     def default_sigint() -> None:  # a terminal's foreground job: SIGINT not ignored, own process group
         signal.signal(signal.SIGINT, signal.SIG_DFL)
@@ -249,11 +259,11 @@ def test_ctrl_c_stops_within_seconds_and_keeps_finished_trials(tmp_module: Path)
     assert time.time() - t0 < 10.0  # "stops within a few seconds"
     assert proc.returncode == 130 and "interrupted" in output
     kept = pd.read_csv(out / TRIALS_CSV)
-    assert 2 <= len(kept) < 16
+    assert 2 <= len(kept) < 8
     done = subprocess.run([*cmd, "--workers", "1"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert not list((out / "mcap").glob("*.part"))  # trials cut short are removed and rerun
-    assert len(pd.read_csv(out / TRIALS_CSV)) == 16
+    assert len(pd.read_csv(out / TRIALS_CSV)) == 8
 
 
 def test_resume_accepts_the_same_run_under_another_spelling(smoke_run: Path, tmp_module: Path) -> None:
@@ -287,7 +297,8 @@ def test_a_killed_worker_does_not_stop_the_campaign(smoke_run: Path, tmp_module:
     out = tmp_module / "worker-killed"
     result: dict[str, object] = {}
     thread = threading.Thread(
-        target=lambda: result.update(s=run_campaign(cfg, out, trial_specs(cfg), workers=2)), daemon=True
+        target=lambda: result.update(s=run_campaign(cfg, out, trial_specs(cfg, trials=1), workers=2)),
+        daemon=True,
     )
     thread.start()
     deadline = time.time() + 300
@@ -298,4 +309,4 @@ def test_a_killed_worker_does_not_stop_the_campaign(smoke_run: Path, tmp_module:
     os.kill(victims[0], signal.SIGKILL)
     thread.join(timeout=600)
     assert "s" in result
-    pd.testing.assert_frame_equal(table(out), table(smoke_run), check_dtype=False)
+    pd.testing.assert_frame_equal(table(out), first_trials(smoke_run), check_dtype=False)
