@@ -18,7 +18,6 @@ Every error is one :class:`~branchbench.errors.ConfigError` line: ``FILE: field:
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
@@ -26,6 +25,7 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from branchbench.config.section_base import Section, Vec3
+from branchbench.config.toml_in import read_toml
 from branchbench.errors import ConfigError
 from branchbench.geometry.centreline import Centreline
 
@@ -213,13 +213,7 @@ def load_branch_file(path: str | Path) -> BranchFile:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: branch file not found")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p}: TOML syntax error: {err}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{p}: cannot read: {err}") from None
-    return branch_from_dict(data, str(p))
+    return branch_from_dict(read_toml(p, str(p)), str(p))
 
 
 def branch_toml(branch: BranchFile, header: str = "") -> str:

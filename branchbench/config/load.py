@@ -6,7 +6,6 @@ Every failure is one :class:`~branchbench.errors.ConfigError` naming the file, t
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass
 from importlib.resources.abc import Traversable
 from pathlib import Path
@@ -17,6 +16,7 @@ from pydantic import (
 )
 
 from branchbench.config.experiment import ExperimentConfig
+from branchbench.config.toml_in import read_toml
 from branchbench.errors import ConfigError
 
 DEFAULT_CONFIG = "paper"
@@ -114,12 +114,7 @@ def _read_toml(source: _Source, chain: tuple[_Source, ...]) -> dict[str, Any]:
         raise ConfigError(
             f"{chain[0].label}: extends: chain deeper than {MAX_EXTENDS_DEPTH} files (at {source.label})"
         )
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{source.label}: TOML syntax error: {err}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{source.label}: cannot read: {err}") from None
+    data = read_toml(file, source.label)
     parent = data.pop("extends", None)
     if parent is None:
         return data
