@@ -3,7 +3,7 @@
 # contracts (lint-imports), the layout check (no import circle, no function over 80 lines, no module over
 # 500: scripts/check_layout.py) and the suite.
 #
-#   scripts/test.sh [PYTEST ARGS]          everything (about 21 min on 2 quiet cores, 30 beside other work)
+#   scripts/test.sh [PYTEST ARGS]          everything (about 20 min on 2 quiet cores, 30 beside other work)
 #   scripts/test.sh --quick [PYTEST ARGS]  the checks and the fast test files below, for day-to-day work
 #                                          (under 3 min on 2 cores; the pip step is skipped when .venv exists)
 #
