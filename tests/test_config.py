@@ -135,7 +135,7 @@ def test_a_name_is_the_packaged_config_and_a_path_is_a_file(tmp_path: Path, monk
 def test_unknown_name_lists_the_packaged_configs() -> None:
     with pytest.raises(
         ConfigError,
-        match=r"nope: no packaged config .*packaged: paper, preloaded, smoke, stiff, unknown-stiffness",
+        match=r"nope: no packaged config .*packaged: orchard, paper, preloaded, smoke, stiff, unknown-stiffness",
     ):
         load_config("nope")
 
@@ -209,7 +209,7 @@ def test_set_with_several_values_splits_outside_brackets_and_quotes() -> None:
         ("=3", "expected KEY=VALUE"),
         ("robot.speed=1", "unknown section 'robot' (sections: scene, branch"),
         ("branch=1", "a section, not a key"),
-        ("branch.radius=1", "unknown key (keys of branch: file, grasp_arc_length_m"),
+        ("branch.radius=1", "unknown key (keys of branch: file, family, grasp_arc_length_m"),
         ("branch.radius_m.x=1", "unknown key"),
         ("branch.radius_m=", "empty value"),
         ("branch.radius_m=-1", "--set branch.radius_m=-1 (branch.radius_m): Input should be greater than 0"),

@@ -57,13 +57,24 @@ class ExperimentConfig(Section):
         return self
 
     def _check_branch_file(self) -> None:
-        """A branch file's wood is the file's: the E jitter and the goal oracle change the config's E."""
-        c = self.campaign
-        if self.branch.file is not None and (c.youngs_modulus_jitter > 0 or c.goal_oracle):
+        """A branch file's wood is the file's: the E jitter changes the config's E. One branch or a family,
+        not both; the deflect goal needs a branch that the robot has seen."""
+        c, b = self.campaign, self.branch
+        where = "branch.file" if b.file is not None else "branch.family"
+        if b.file is not None and b.family is not None:
+            raise ValueError("branch.file and branch.family are both set: give one branch or one family")
+        if (b.file is not None or b.family is not None) and c.youngs_modulus_jitter > 0:
             raise ValueError(
-                "branch.file: campaign.youngs_modulus_jitter and campaign.goal_oracle act on the config's "
-                "branch.youngs_modulus_pa, not the file's wood; set them to 0 and false"
+                f"{where}: campaign.youngs_modulus_jitter acts on the config's branch.youngs_modulus_pa, not "
+                "the file's wood; set it to 0"
             )
+        if self.scene.branch_up_in_base is not None and b.file is None:
+            raise ValueError(
+                "scene.branch_up_in_base: the uniform rod is compiled upright; the base direction is set "
+                "from the scan of a branch file (branch.file or branch.family)"
+            )
+        if c.goal_rule == "deflect" and b.file is None and b.family is None:
+            raise ValueError("campaign.goal_rule = 'deflect' needs branch.file or branch.family")
 
     def _check_predictive(self) -> None:
         """A force-predicting planner predicts the branch's load from its rest shape; a sensor tared on a

@@ -333,6 +333,12 @@ class PerceptionConfig(Section):
     spacing_m: float = Field(
         0.02, ge=1e-3, le=0.5, description="Spacing of the scanned points along the centreline [m]."
     )
+    base_span_m: float = Field(
+        0.10,
+        gt=0,
+        description="With a branch file: the length of scan from the base whose direction is taken as the "
+        "branch's at its base (scene.branch_up_in_base), where the model is clamped [m].",
+    )
     grasp_assumed: Literal["clamped", "ball"] = Field(
         "clamped",
         description="The grasp the planners' force models assume (the robot's gripper design), whatever "
@@ -393,6 +399,25 @@ class CampaignConfig(Section):
         "to its last waypoint, and the trial succeeds when the settled grasp point ends within R of the "
         "goal, the branch held, within the time limit.",
     )
+    goal_rule: Literal["fixed", "deflect"] = Field(
+        "fixed",
+        description="Where the goal is: 'fixed' (goal_m, the paper's) or 'deflect', with a branch file or "
+        "family: the rest grasp point deflected sideways by a distance drawn in goal_distance_m, and drawn "
+        "back by a cantilever's shortening so that a clamped branch can bend there (README, Orchard).",
+    )
+    goal_distance_m: tuple[float, float] = Field(
+        (0.3, 0.6),
+        description="With goal_rule = 'deflect': the range of the sideways distance of the goal from the "
+        "start, drawn per branch from the campaign seed and the branch's index [m] (the paper's goal: 0.54 m "
+        "away).",
+    )
+    goal_max_deflection: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description="With goal_rule = 'deflect': the largest sideways distance as a fraction of the branch's "
+        "reach (base to grasp point); a shorter shoot is deflected that far [-].",
+    )
     settle_s: float = Field(0.3, ge=0, description="Settle time at the start before taring [s].")
     max_replans: int | None = Field(
         None,
@@ -421,6 +446,9 @@ class CampaignConfig(Section):
             n = sum(c * c for c in q) ** 0.5
             if abs(n - 1.0) > 1e-3:
                 raise ValueError(f"{name} must be a unit quaternion (norm {n:.4f})")
+        lo, hi = self.goal_distance_m
+        if not 0.0 < lo <= hi:
+            raise ValueError(f"goal_distance_m must be [low, high] with 0 < low <= high, got [{lo}, {hi}]")
         return self
 
 

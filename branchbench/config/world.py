@@ -21,6 +21,13 @@ class SceneConfig(Section):
         "(README, calibration): the plant stands on the floor behind the starts, so that every start and the "
         "goal are in the model's safe zone and the branch swings little about its base between them.",
     )
+    branch_up_in_base: Vec3 | None = Field(
+        None,
+        description="The branch's direction at its clamped base, as the planners' model takes it (unit, "
+        "pointing up). None: vertical, the paper's pot. With branch.file or branch.family it is set from "
+        "the scan (the first perception.base_span_m of it), and the model is clamped along it (README, "
+        "Orchard); a uniform rod is compiled upright, so it cannot be set for one.",
+    )
     timestep_s: float = Field(0.002, ge=1e-5, le=0.01, description="MuJoCo physics step [s].")
     gravity_m_s2: float = Field(9.81, ge=0, description="Gravity magnitude, along -z [m/s^2].")
     joint_kp_nm_rad: tuple[float, float, float, float, float, float] = Field(
@@ -58,6 +65,13 @@ class BranchConfig(Section):
         "replaced by the file's length minus tip_length_m. The planners never read it: they get a scan "
         "of the settled branch, the grasp point, and the nominal EI of youngs_modulus_pa and radius_m. "
         "None: the uniform rod of the keys below.",
+    )
+    family: str | None = Field(
+        None,
+        description="A family of branch files for a campaign across branches (`branchbench branches "
+        "generate`): a directory of branch-*.toml, or the name of a family shipped with the package "
+        "('orchard': configs/branches/orchard). Start s of the campaign is the s-th file, sorted, run as "
+        "with branch.file; campaign.starts_m is not used. None: one branch.",
     )
 
     grasp_arc_length_m: float = Field(

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 from branchbench.config import variants as variant_registry
 from branchbench.config.experiment import ExperimentConfig
+from branchbench.config.family import n_branches
 from branchbench.config.overrides import with_default_cache
 from branchbench.errors import ConfigError
 from branchbench.experiment.run_dir import (
@@ -42,6 +43,7 @@ from branchbench.experiment.worker import error_row, run_one_safe
 from branchbench.io.atomic import atomic_path
 
 if TYPE_CHECKING:
+    from branchbench.experiment.family_rig import FamilyRig
     from branchbench.experiment.rig import TrialRig
 
 __all__ = ["MCAP_DIR", "RUN_JSON", "TRIALS_CSV", "CampaignSummary", "run_campaign", "trial_specs"]
@@ -71,18 +73,21 @@ def trial_specs(
         if v not in variant_registry.registry():
             names = ", ".join(variant_registry.names())
             raise ConfigError(f"--variants: unknown variant {v!r} (valid: {names})")
-    n_starts = len(c.starts_m) if cfg.branch.file is None else 1  # a branch file's one start: its grasp point
+    n_starts = n_branches(cfg)  # a branch file's one start is its grasp point; a family's, one per branch
     starts = list(starts or range(1, n_starts + 1))
     for s in starts:
         if not 1 <= s <= n_starts:
             raise ConfigError(f"--starts: start {s} is not in 1..{n_starts}")
     n = trials or c.trials_per_start
-    return [
+    specs = [
         TrialSpec(v, s, t, trial_seed(c.seed, s, t))
         for v in variants
         for s in starts
         for t in range(1, n + 1)
     ]
+    if cfg.branch.family is not None:  # branch by branch: a worker's rig of a branch serves its trials
+        specs.sort(key=lambda sp: (starts.index(sp.start), sp.trial))
+    return specs
 
 
 def _refuse_repeats(items: Sequence[Any] | None, where: str, what: str) -> None:
@@ -190,7 +195,7 @@ def _run_locked(
     workers = workers or os.cpu_count() or 1
     names = _names(todo)  # the variants the workers' rigs build
     if todo:
-        rig = _prebuild_cache(cfg, names)  # build the dense maps once here; workers only read the cache
+        rig = _prebuild_cache(cfg, names, executor)  # the dense maps once here; workers read the cache
         if executor == "dask":
             from branchbench.experiment.campaign_dask import run_dask
 
@@ -214,12 +219,19 @@ def _run_locked(
     return CampaignSummary(out_dir, len(specs), skipped, len(todo), time.perf_counter() - t0, counts)
 
 
-def _prebuild_cache(cfg: ExperimentConfig, variant_names: tuple[str, ...]) -> TrialRig:
-    """Build the dense safety map(s) once in the parent so workers only read the cache; returns the rig."""
-    from branchbench.experiment.rig import TrialRig, prebuild_dense_maps
+def _prebuild_cache(
+    cfg: ExperimentConfig, variant_names: tuple[str, ...], executor: str
+) -> TrialRig | FamilyRig:
+    """Build the dense safety map(s) once in the parent so workers only read the cache; returns the rig.
 
-    rig = TrialRig(cfg, variant_names=variant_names)
-    prebuild_dense_maps(rig)
+    A family's branches each have their own maps: local workers build them as they reach each branch (in
+    parallel), and only Dask workers, which share no cache with the parent, get them all built here first.
+    """
+    from branchbench.experiment.family_rig import make_rig, prebuild_maps
+
+    rig = make_rig(cfg, variant_names)
+    if cfg.branch.family is None or executor == "dask":
+        prebuild_maps(rig)
     return rig
 
 

@@ -37,6 +37,7 @@ from branchbench.errors import BranchbenchError, ConfigError, SchedulerError
 from branchbench.experiment.trial_spec import TrialSpec
 
 if TYPE_CHECKING:
+    from branchbench.experiment.family_rig import FamilyRig
     from branchbench.experiment.rig import TrialRig
 
 WORKER_WAIT_S = 60.0
@@ -167,11 +168,11 @@ def _worker_name() -> str:
 
 
 # --------------------------------------------------------------------------------------- the client
-def dense_map_files(cfg: ExperimentConfig, rig: TrialRig) -> dict[str, bytes]:
+def dense_map_files(cfg: ExperimentConfig, rig: TrialRig | FamilyRig) -> dict[str, bytes]:
     """The dense-map cache files the trials of ``rig`` read, by file name (built when missing)."""
-    from branchbench.experiment.rig import prebuild_dense_maps
+    from branchbench.experiment.family_rig import prebuild_maps
 
-    keys = prebuild_dense_maps(rig)
+    keys = prebuild_maps(rig)
     if keys and cfg.model.cache_dir is None:  # run_campaign sets it (config.with_default_cache)
         raise ValueError("dense_map_files: model.cache_dir is unset, so there are no cache files to ship")
     files = {}
@@ -224,7 +225,7 @@ def run_dask(
     todo: list[TrialSpec],
     workers: int,
     address: str | None,
-    rig: TrialRig,
+    rig: TrialRig | FamilyRig,
     store: Callable[[TrialSpec, dict[str, Any], bytes | None], None],
 ) -> None:
     """Run ``todo`` on Dask; ``store(spec, row, mcap_bytes)`` is called on the client as each finishes.

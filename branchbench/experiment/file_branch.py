@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from branchbench.config.experiment import ExperimentConfig
-from branchbench.experiment.perception import perceive_branch
+from branchbench.experiment.goal_rule import deflection_goal, goal_rng
+from branchbench.experiment.perception import perceive_branch, scan_of, scanned_base_direction
 from branchbench.experiment.task import RestBranch
 from branchbench.geometry.orientation import matrix_to_quat_xyzw
 from branchbench.model.branch_model import BranchModel
@@ -84,14 +85,34 @@ def sight_branch(cfg: ExperimentConfig) -> BranchSighting:
     )
 
 
-def sighted_config(cfg: ExperimentConfig, sighting: BranchSighting) -> ExperimentConfig:
-    """``cfg`` with the branch base, the grasp arc length and the one start of the sighting (a copy)."""
+def sighted_config(
+    cfg: ExperimentConfig, sighting: BranchSighting, branch_index: int = 1
+) -> ExperimentConfig:
+    """``cfg`` with the branch base, the grasp arc length and the one start of the sighting, and with
+    ``campaign.goal_rule = "deflect"`` the branch's goal (a copy; ``branch_index``: the branch's 1-based
+    index in its family, which seeds its goal draw)."""
+    scan = scan_of(cfg, sighting.centreline_in_base, 1)
+    up = scanned_base_direction(cfg, scan, sighting.base_in_base_m)
     scene = cfg.scene.model_copy(
-        update={"branch_base_in_base_m": tuple(float(v) for v in sighting.base_in_base_m)}
+        update={
+            "branch_base_in_base_m": tuple(float(v) for v in sighting.base_in_base_m),
+            "branch_up_in_base": tuple(float(v) for v in up),
+        }
     )
     branch = cfg.branch.model_copy(update={"grasp_arc_length_m": sighting.grasp_arc_length_m})
     start = tuple(float(v) for v in sighting.p_grasp_in_base)
-    campaign = cfg.campaign.model_copy(update={"starts_m": [start]})
+    update: dict[str, object] = {"starts_m": [start]}
+    c = cfg.campaign
+    if c.goal_rule == "deflect":
+        goal = deflection_goal(
+            sighting.base_in_base_m,
+            sighting.p_grasp_in_base,
+            c.goal_distance_m,
+            c.goal_max_deflection,
+            goal_rng(c.seed, branch_index),
+        )
+        update["goal_m"] = tuple(float(v) for v in goal.goal_in_base_m)
+    campaign = c.model_copy(update=update)
     return cfg.model_copy(update={"scene": scene, "branch": branch, "campaign": campaign})
 
 

@@ -82,6 +82,7 @@ def _ranked_probe(
         cfg.branch.grasp_arc_length_m,
         clamped=cfg.branch.grasp == "clamped",
         rest_coeffs=start_task.rest.rest_coeffs,
+        up_in_base=None if cfg.scene.branch_up_in_base is None else np.asarray(cfg.scene.branch_up_in_base),
     )
     pred = wrist.predict(points, np.tile(start_task.quat_goal_xyzw, (len(points), 1)))
     per_ei = np.asarray(pred.force_in_sensor_over_EI)

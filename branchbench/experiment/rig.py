@@ -116,7 +116,7 @@ def build_start_kit(
         if smap is None:
             rest = seen if cfg.model.rest == "start" else None
             smap = load_or_build_safety_map(
-                cfg.model, cfg.branch.grasp_arc_length_m, base, model=model, rest=rest
+                cfg.model, cfg.branch.grasp_arc_length_m, base, model=model, rest=rest, up_in_base=_up(cfg)
             )
     planners = {
         k.name: Planner.from_config(cfg, smap if k.zone_aware else None, variant=k.name)  # type: ignore[arg-type]
@@ -128,11 +128,18 @@ def build_start_kit(
         cfg.branch.grasp_arc_length_m,
         clamped=cfg.perception.grasp_assumed == "clamped",
         rest_coeffs=seen if cfg.branch.rest_shape == "start" else None,
+        up_in_base=_up(cfg),
     )
     field = None
     if any(k.predicts_force for k in kinds):
         field = _task_field(cfg, model, start_task, wrist, seen)
     return StartKit(start_task, planners, smap, wrist, field, perceived)
+
+
+def _up(cfg: ExperimentConfig) -> np.ndarray | None:
+    """The branch's direction at its base as the model takes it (None: upright)."""
+    up = cfg.scene.branch_up_in_base
+    return None if up is None else np.asarray(up, dtype=float)
 
 
 def _uses_rest(cfg: ExperimentConfig, kinds: Sequence[Variant]) -> bool:
@@ -157,6 +164,7 @@ def _task_field(
         np.array(cfg.scene.branch_base_in_base_m),
         cfg.branch.grasp_arc_length_m,
         cfg.sensing.threshold_mode,
+        _up(cfg),
     )
     return TaskField(
         field,
@@ -213,6 +221,8 @@ class TrialRig:
         model: The geometric model of ``cfg.model`` (built when not given).
         variant_names: The variants whose planners the rig builds (default: the campaign's, and
             ``planner.variant``).
+        branch_index: With ``branch.file``: the branch's 1-based index in its family (seeds its goal
+            draw with ``campaign.goal_rule = "deflect"``).
     """
 
     def __init__(
@@ -220,11 +230,12 @@ class TrialRig:
         cfg: ExperimentConfig,
         model: BranchModel | None = None,
         variant_names: Sequence[str] | None = None,
+        branch_index: int = 1,
     ) -> None:
         self.sighting: BranchSighting | None = None  # a branch file's branch as the robot sees it
         if cfg.branch.file is not None:
             self.sighting = sight_branch(cfg)
-            cfg = sighted_config(cfg, self.sighting)
+            cfg = sighted_config(cfg, self.sighting, branch_index)
         self.cfg = cfg
         self.model = model or BranchModel(cfg.model)
         names = (*cfg.campaign.variants, cfg.planner.variant) if variant_names is None else variant_names
@@ -277,6 +288,7 @@ class TrialRig:
                 self.cfg.branch.grasp_arc_length_m,
                 np.array(self.cfg.scene.branch_base_in_base_m),
                 model=self.model,
+                up_in_base=_up(self.cfg),
             )
         return self._shared_map
 
@@ -368,9 +380,13 @@ class TrialRig:
             from branchbench.experiment.goal_oracle import settled_goal_forces
 
             cfg = config_at(self.cfg, start_task)
+            nominal = settled_goal_forces(cfg, self.model, self.simulation(start_task), start_task)
+            if cfg.branch.file is not None:  # the file's wood, never jittered: one E, one probe
+                self._goal_loads[key] = (nominal, nominal)
+                return self._goal_loads[key]
             double = with_youngs_modulus(cfg, 2.0 * cfg.branch.youngs_modulus_pa)
             self._goal_loads[key] = (
-                settled_goal_forces(cfg, self.model, self.simulation(start_task), start_task),
+                nominal,
                 settled_goal_forces(double, self.model, self.simulation(start_task, double), start_task),
             )
         return self._goal_loads[key]

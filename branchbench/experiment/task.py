@@ -34,6 +34,7 @@ import numpy as np
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.errors import NoPlanError, SolverError
 from branchbench.geometry.orientation import matrix_to_quat_xyzw, quat_xyzw_to_matrix, rotation_between, unit
+from branchbench.model.base_frame import Rotation3, base_rotation, lift, plane_axes, to_model
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.branch_shape import BranchShape
 from branchbench.model.grasp import flower_in_base, grasp_rotation
@@ -44,12 +45,25 @@ _AIM_TOL_RAD = 1e-10
 
 
 def tangent_of_shape(
-    model: BranchModel, shape: BranchShape, p_grasp_in_base: np.ndarray, base_in_base_m: np.ndarray
+    model: BranchModel,
+    shape: BranchShape,
+    p_grasp_in_base: np.ndarray,
+    base_in_base_m: np.ndarray,
+    Q: Rotation3 | None = None,
 ) -> np.ndarray:
-    """Unit tangent (3,) at the grasp point of a planar model shape, in the vertical plane of that point."""
+    """Unit tangent (3,) at the grasp point of a planar model shape, in the model's plane of that point
+    (vertical; ``Q``: the turn of a tilted base, :mod:`branchbench.model.base_frame`)."""
     theta_tip = model.tip_angle_rad(shape.coeffs)
+    if Q is not None:
+        e_r, e_up, _ = plane_axes(p_grasp_in_base, base_in_base_m, Q)
+        return math.cos(theta_tip) * e_r + math.sin(theta_tip) * e_up
     e_r = _radial(p_grasp_in_base, base_in_base_m)
     return np.array([math.cos(theta_tip) * e_r[0], math.cos(theta_tip) * e_r[1], math.sin(theta_tip)])
+
+
+def base_turn(cfg: ExperimentConfig) -> Rotation3 | None:
+    """The turn of the model's frame at the branch's base (``scene.branch_up_in_base``; None: upright)."""
+    return base_rotation(cfg.scene.branch_up_in_base)
 
 
 @dataclass(frozen=True)
@@ -124,13 +138,14 @@ def rest_branch(
     )
     p = np.asarray(p_start_in_base, dtype=float)
     shape = _solve_at(model, cfg, p, rest=None, base=base)
-    tangent = tangent_of_shape(model, shape, p, base)
+    Q = base_turn(cfg)
+    tangent = tangent_of_shape(model, shape, p, base, Q)
     return RestBranch(
         start=start,
         p_start_in_base=p,
         base_in_base_m=base,
         rest_coeffs=model.reduced(shape.coeffs),
-        points_in_base=_lift(np.asarray(shape.points), p, base),
+        points_in_base=lift(np.asarray(shape.points), p, base, Q),
         tangent_in_base=tangent,
         quat_start_xyzw=matrix_to_quat_xyzw(grasp_rotation(tangent, p)),
     )
@@ -173,7 +188,7 @@ def natural_rotation(
     base = np.asarray(cfg.scene.branch_base_in_base_m if rest is None else rest.base_in_base_m, dtype=float)
     p = np.asarray(p_grasp_in_base, dtype=float)
     shape = _solve_at(model, cfg, p, rest=None if rest is None else rest.rest_coeffs, base=base)
-    return grasp_rotation(tangent_of_shape(model, shape, p, base), p)
+    return grasp_rotation(tangent_of_shape(model, shape, p, base, base_turn(cfg)), p)
 
 
 def aim_rotation(
@@ -266,7 +281,7 @@ def _natural_goal_rotation(model: BranchModel, cfg: ExperimentConfig, rest: Rest
     if cfg.branch.rest_shape == "start":
         return natural_rotation(model, cfg, rest, goal)
     shape = _solve_at(model, cfg, goal, rest=None, base=rest.base_in_base_m)
-    return grasp_rotation(tangent_of_shape(model, shape, goal, rest.base_in_base_m), goal)
+    return grasp_rotation(tangent_of_shape(model, shape, goal, rest.base_in_base_m, base_turn(cfg)), goal)
 
 
 def _start_task(cfg: ExperimentConfig, task: TaskGeometry, rest: RestBranch, R_nat: np.ndarray) -> StartTask:
@@ -319,7 +334,7 @@ def _solve_at(
     rest: np.ndarray | None,
     base: np.ndarray,
 ) -> BranchShape:
-    rel = p_in_base - np.asarray(base, dtype=float)
+    rel = to_model(p_in_base - np.asarray(base, dtype=float), base_turn(cfg))
     shape = model.solve(math.hypot(rel[0], rel[1]), float(rel[2]), cfg.branch.grasp_arc_length_m, rest=rest)
     if not shape.ok:
         raise SolverError(
@@ -338,12 +353,6 @@ def _radial(p_in_base: np.ndarray, base_in_base_m: np.ndarray) -> np.ndarray:
     d = np.asarray(p_in_base, dtype=float) - np.asarray(base_in_base_m, dtype=float)
     r = math.hypot(d[0], d[1])
     return np.array([d[0] / r, d[1] / r, 0.0]) if r > 1e-12 else np.array([1.0, 0.0, 0.0])
-
-
-def _lift(points_xz: np.ndarray, p_grasp_in_base: np.ndarray, base_in_base_m: np.ndarray) -> np.ndarray:
-    """Planar (r, z) points in the vertical plane through the base and the grasp point, base frame (K, 3)."""
-    e_r = _radial(p_grasp_in_base, base_in_base_m)
-    return base_in_base_m + points_xz[:, :1] * e_r + points_xz[:, 1:2] * np.array([0.0, 0.0, 1.0])
 
 
 def _angle_between_rotations(R1: np.ndarray, R2: np.ndarray) -> float:

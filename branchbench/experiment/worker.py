@@ -22,22 +22,23 @@ from branchbench.experiment.trial_spec import TrialSpec
 from branchbench.io.atomic import atomic_path
 
 if TYPE_CHECKING:
+    from branchbench.experiment.family_rig import FamilyRig
     from branchbench.experiment.rig import TrialRig
 
 #: This process's trial rig, built once per trials digest.
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_rig(cfg: ExperimentConfig, variant_names: tuple[str, ...]) -> TrialRig:
-    """This process's trial rig (task, safety maps, planners, simulations), built once per config and set
-    of variants."""
-    from branchbench.experiment.rig import TrialRig  # heavy (MuJoCo, CasADi): only where trials run
+def _worker_rig(cfg: ExperimentConfig, variant_names: tuple[str, ...]) -> TrialRig | FamilyRig:
+    """This process's trial rig (task, safety maps, planners, simulations; a family's: one per branch),
+    built once per config and set of variants."""
+    from branchbench.experiment.family_rig import make_rig  # heavy (MuJoCo, CasADi): only where trials run
 
     key = (cfg.trials_digest(), variant_names)
     if _WORKER.get("key") != key:
         _WORKER.clear()
-        _WORKER.update(key=key, rig=TrialRig(cfg, variant_names=variant_names))
-    rig: TrialRig = _WORKER["rig"]
+        _WORKER.update(key=key, rig=make_rig(cfg, variant_names))
+    rig: TrialRig | FamilyRig = _WORKER["rig"]
     return rig
 
 
@@ -102,7 +103,10 @@ def run_one_safe(
 
 
 def error_row(cfg: ExperimentConfig, spec: TrialSpec, reason: str) -> dict[str, Any]:
-    s = cfg.campaign.starts_m[spec.start - 1]
+    starts = cfg.campaign.starts_m
+    # a branch file's start is its grasp point, unknown when the trial failed before the branch was seen
+    one_rod = cfg.branch.file is None and cfg.branch.family is None
+    s = starts[spec.start - 1] if one_rod and spec.start <= len(starts) else (float("nan"),) * 3
     return {
         **dict.fromkeys(TrialResult.__dataclass_fields__, float("nan")),
         "variant": spec.variant,

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from branchbench.model.base_frame import as_lists, base_rotation, rotate_one, to_base, to_model
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.force_level import force_level
 from branchbench.model.grasp import grasp_rotations
@@ -52,6 +53,8 @@ class ForceField:
         base_in_base_m: (3,) the clamped base [m].
         length_m: Arc length L [m].
         threshold_mode: "per_axis" or "norm": how :attr:`FieldPrediction.level_over_EI` is taken.
+        up_in_base: (3,) the branch's direction at its base; None: vertical
+            (:mod:`branchbench.model.base_frame`).
     """
 
     def __init__(
@@ -61,8 +64,11 @@ class ForceField:
         base_in_base_m: np.ndarray,
         length_m: float,
         threshold_mode: str,
+        up_in_base: np.ndarray | None = None,
     ) -> None:
         self.base = np.asarray(base_in_base_m, dtype=float).reshape(3)
+        self._Q = base_rotation(up_in_base)
+        self._to_model, self._to_base = as_lists(self._Q)
         self.length_m = float(length_m)
         self.mode = threshold_mode
         force_level(np.zeros(3), threshold_mode)  # validates the mode once
@@ -79,7 +85,7 @@ class ForceField:
     def predict(self, points_in_base: np.ndarray) -> FieldPrediction:
         """Natural orientation, sensor-frame force per EI and its level at grasp points (n, 3) [m]."""
         p = np.asarray(points_in_base, dtype=float).reshape(-1, 3)
-        d = p - self.base
+        d = to_model(p - self.base, self._Q)
         r = np.hypot(d[:, 0], d[:, 1])
         e_r = np.where(r[:, None] > 1e-12, d[:, :2] / np.maximum(r, 1e-12)[:, None], [1.0, 0.0])
         L = self.length_m
@@ -88,8 +94,8 @@ class ForceField:
         outside = rh * rh + zh * zh > 1.0
         f_hat[outside] = np.nan
         theta[outside] = np.nan
-        f_base = np.column_stack([f_hat[:, :1] * e_r, f_hat[:, 1]]) / (L * L)  # (n, 3) [1/m^2]
-        tangent = np.column_stack([np.cos(theta)[:, None] * e_r, np.sin(theta)])
+        f_base = to_base(np.column_stack([f_hat[:, :1] * e_r, f_hat[:, 1]]) / (L * L), self._Q)  # [1/m^2]
+        tangent = to_base(np.column_stack([np.cos(theta)[:, None] * e_r, np.sin(theta)]), self._Q)
         R = grasp_rotations(tangent, p)
         f_sensor = np.einsum("nji,nj->ni", R, f_base)  # R^T f
         level = np.abs(f_sensor).max(axis=1) if self.mode == "per_axis" else np.linalg.norm(f_sensor, axis=1)
@@ -117,7 +123,7 @@ class ForceField:
     def warm_starts(self, points_in_base: np.ndarray) -> np.ndarray:
         """The stored shape nearest each grasp point (n, 1, m): a warm start for exact solves there."""
         p = np.asarray(points_in_base, dtype=float).reshape(-1, 3)
-        d = p - self.base
+        d = to_model(p - self.base, self._Q)
         i, j = self._dense.nearest_index(np.hypot(d[:, 0], d[:, 1]) / self.length_m, d[:, 2] / self.length_m)
         return np.asarray(self._dense.coeffs)[i, j][:, None, :]
 
@@ -125,7 +131,7 @@ class ForceField:
         """:attr:`FieldPrediction.level_over_EI` of one point, in Python floats (a few microseconds); NaN
         where the map has no solution. Equal to :meth:`predict` to rounding."""
         bx, by, bz = self.base.tolist()
-        dx, dy, dz = x - bx, y - by, z - bz
+        dx, dy, dz = rotate_one(self._to_model, x - bx, y - by, z - bz)
         r = math.sqrt(dx * dx + dy * dy)
         L = self.length_m
         rh, zh = r / L, dz / L
@@ -136,9 +142,11 @@ class ForceField:
         if theta != theta:  # NaN: an unsolved corner
             return math.nan
         inv = 1.0 / (L * L)
-        f = (fr_hat * ex * inv, fr_hat * ey * inv, fz_hat * inv)  # base frame [1/m^2]
+        f = rotate_one(
+            self._to_base, fr_hat * ex * inv, fr_hat * ey * inv, fz_hat * inv
+        )  # base frame [1/m^2]
         c, s = math.cos(theta), math.sin(theta)
-        t = (c * ex, c * ey, s)  # tangent
+        t = rotate_one(self._to_base, c * ex, c * ey, s)  # tangent
         hx, hy = (x, y) if x * x + y * y > 1e-18 else (1.0, 0.0)
         ht = hx * t[0] + hy * t[1]
         zx, zy, zz = hx - ht * t[0], hy - ht * t[1], -ht * t[2]

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from branchbench.geometry.orientation import quat_xyzw_to_matrix
+from branchbench.model.base_frame import base_rotation, to_base, to_model
 from branchbench.model.branch_model import BranchModel
 
 
@@ -47,6 +48,8 @@ class WristForceModel:
         grasp_arc_length_m: L [m].
         clamped: The gripper holds the branch's tangent (fixed tip angle); False: free tip (ball grasp).
         rest_coeffs: Reduced coefficients of the branch's stress-free shape; None: straight (the paper's).
+        up_in_base: (3,) the branch's direction at its clamped base; None: vertical (the paper's pot).
+            The model is solved in the frame that turns it to z (:mod:`branchbench.model.base_frame`).
     """
 
     def __init__(
@@ -57,9 +60,11 @@ class WristForceModel:
         *,
         clamped: bool,
         rest_coeffs: np.ndarray | None = None,
+        up_in_base: np.ndarray | None = None,
     ) -> None:
         self.model = model
         self.base = np.asarray(branch_base_in_base_m, dtype=float).reshape(3)
+        self._Q = base_rotation(up_in_base)
         self.length_m = float(grasp_arc_length_m)
         self.clamped = clamped
         self.rest = None if rest_coeffs is None else np.asarray(rest_coeffs, dtype=float)
@@ -77,12 +82,12 @@ class WristForceModel:
         """
         p = np.asarray(p_grasp_in_base, dtype=float).reshape(-1, 3)
         R = np.stack([quat_xyzw_to_matrix(q) for q in np.asarray(quat_tool_xyzw, dtype=float).reshape(-1, 4)])
-        d = p - self.base
+        d = to_model(p - self.base, self._Q)
         r = np.hypot(d[:, 0], d[:, 1])
         e_r = np.where(r[:, None] > 1e-12, d[:, :2] / np.maximum(r, 1e-12)[:, None], [1.0, 0.0])
         angles = None
         if self.clamped:
-            t = -R[:, :, 0]  # grasped tangent (n, 3)
+            t = to_model(-R[:, :, 0], self._Q)  # grasped tangent (n, 3)
             angles = np.arctan2(t[:, 2], np.einsum("ij,ij->i", t[:, :2], e_r))
         shapes = self.model.solve_many(
             np.column_stack([r, d[:, 2]]),
@@ -93,7 +98,7 @@ class WristForceModel:
             cold_starts=warm_starts is None,
         )
         f2 = np.array([s.tip_force_over_EI for s in shapes])  # (n, 2): radial, vertical
-        f_base = np.column_stack([f2[:, :1] * e_r, f2[:, 1]])
+        f_base = to_base(np.column_stack([f2[:, :1] * e_r, f2[:, 1]]), self._Q)
         f_sensor = np.einsum("nji,nj->ni", R, f_base)  # R^T f
         ok = np.array([s.ok for s in shapes], dtype=bool)
         return ForcePrediction(ok, f_base, f_sensor, np.full(len(p), np.nan) if angles is None else angles)

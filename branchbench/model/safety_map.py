@@ -33,6 +33,7 @@ from branchbench.io.atomic import check_output_path, ensure_dir, write_bytes
 from branchbench.io.progress import build_progress
 from branchbench.io.run_history import append_record
 from branchbench.io.user_cache import cache_root
+from branchbench.model.base_frame import as_lists, base_rotation, rotate_one, to_base, to_model
 from branchbench.model.batch_solve import BatchSolution
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.branch_shape import BranchShape
@@ -305,13 +306,23 @@ class SafetyMap:
         dense: The dimensionless dense map.
         base_in_base_m: (3,) clamped base of the branch in the robot base frame [m].
         length_m: Arc length L from the base to the grasp point [m].
+        up_in_base: (3,) the branch's direction at its base; None: vertical
+            (:mod:`branchbench.model.base_frame`).
     """
 
-    def __init__(self, dense: DenseMap, base_in_base_m: np.ndarray, length_m: float) -> None:
+    def __init__(
+        self,
+        dense: DenseMap,
+        base_in_base_m: np.ndarray,
+        length_m: float,
+        up_in_base: np.ndarray | None = None,
+    ) -> None:
         if length_m <= 0:
             raise ValueError(f"length_m must be positive, got {length_m}")
         self.dense = dense
         self.base_in_base_m = np.asarray(base_in_base_m, dtype=float).reshape(3)
+        self._Q = base_rotation(up_in_base)
+        self._to_model, self._to_base = as_lists(self._Q)
         self.length_m = float(length_m)
         nr, nz = dense.zones.shape
         self._nr1, self._nz1 = nr - 1, nz - 1
@@ -320,8 +331,9 @@ class SafetyMap:
         self._bx, self._by, self._bz = (float(v) for v in self.base_in_base_m)
 
     def planar(self, points_in_base: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(r, z, e_r): horizontal distance and height above the base [m], and the unit radial direction."""
-        d = np.asarray(points_in_base, dtype=float).reshape(-1, 3) - self.base_in_base_m
+        """(r, z, e_r): distance from the base's axis and height along it [m] (horizontal and vertical for
+        an upright branch), and the unit radial direction, in the model's frame."""
+        d = to_model(np.asarray(points_in_base, dtype=float).reshape(-1, 3) - self.base_in_base_m, self._Q)
         r = np.hypot(d[:, 0], d[:, 1])
         e_r = d[:, :2] / np.maximum(r, 1e-12)[:, None]  # ~0 on the axis, where the force is vertical
         return r, d[:, 2], e_r
@@ -347,12 +359,12 @@ class SafetyMap:
         zones = self.dense.zones[i, j]
         zones[rh * rh + zh * zh > 1.0] = Zone.RISKY  # fancy indexing made a copy
         f = self._bilinear_force(rh, zh) / L**2  # (n, 2): radial, vertical
-        force = np.column_stack([f[:, 0:1] * e_r, f[:, 1]])
+        force = to_base(np.column_stack([f[:, 0:1] * e_r, f[:, 1]]), self._Q)
         return zones, force
 
     def zones_of(self, points_in_base: np.ndarray) -> np.ndarray:
         """(n,) int8 zone codes only: :meth:`zone_of` without the force interpolation (the planner's path)."""
-        d = np.asarray(points_in_base, dtype=float).reshape(-1, 3) - self.base_in_base_m
+        d = to_model(np.asarray(points_in_base, dtype=float).reshape(-1, 3) - self.base_in_base_m, self._Q)
         L = self.length_m
         rh = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) / L
         zh = d[:, 2] / L
@@ -378,11 +390,13 @@ class SafetyMap:
     def _zone_of_one(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`zone_of` for one point with Python scalars (numpy's per-call overhead dominates)."""
         code = self.zone_code(p)
-        dx, dy = float(p[0]) - self._bx, float(p[1]) - self._by
+        dx, dy, dz = rotate_one(
+            self._to_model, float(p[0]) - self._bx, float(p[1]) - self._by, float(p[2]) - self._bz
+        )
         r = math.sqrt(dx * dx + dy * dy)
         L = self.length_m
         fr = min(max(r / L, 0.0), 1.0) * self._nr1
-        fz = min(max(((float(p[2]) - self._bz) / L + 1.0) * 0.5, 0.0), 1.0) * self._nz1
+        fz = min(max((dz / L + 1.0) * 0.5, 0.0), 1.0) * self._nz1
         i0, j0 = min(int(fr), self._nr1 - 1), min(int(fz), self._nz1 - 1)
         tr, tz = fr - i0, fz - j0
         F = self._force_list
@@ -394,14 +408,19 @@ class SafetyMap:
             for k in (0, 1)
         ]
         er = (dx / r, dy / r) if r > 1e-12 else (0.0, 0.0)
-        force = np.array([[f[0] * er[0] / L**2, f[0] * er[1] / L**2, f[1] / L**2]])
+        force = np.array([rotate_one(self._to_base, f[0] * er[0] / L**2, f[0] * er[1] / L**2, f[1] / L**2)])
         return np.array([code], dtype=np.int8), force
 
     def zone_code(self, p_in_base: np.ndarray) -> int:
         """Zone code of one grasp point [m, base frame]: the planner's hot path (a few microseconds)."""
-        dx = float(p_in_base[0]) - self._bx
-        dy = float(p_in_base[1]) - self._by
-        zh = (float(p_in_base[2]) - self._bz) / self.length_m
+        dx, dy, dz = (
+            float(p_in_base[0]) - self._bx,
+            float(p_in_base[1]) - self._by,
+            float(p_in_base[2]) - self._bz,
+        )
+        if self._to_model is not None:
+            dx, dy, dz = rotate_one(self._to_model, dx, dy, dz)
+        zh = dz / self.length_m
         rh = math.sqrt(dx * dx + dy * dy) / self.length_m
         if rh * rh + zh * zh > 1.0:
             return Zone.RISKY
@@ -423,16 +442,18 @@ def load_or_build_safety_map(
     progress: ProgressFn | None = None,
     model: BranchModel | None = None,
     rest: np.ndarray | None = None,
+    up_in_base: np.ndarray | None = None,
 ) -> SafetyMap:
     """The safety map of a branch, building (and caching) the dense map when needed.
 
     ``rest``: reduced model coefficients of the branch's stress-free shape (None: straight). The 3D lookup
     evaluates a grasp point in the vertical plane through the base and the point, with the rest shape swung
     into that plane: the model ignores the torsion it takes to turn a curved branch about its base.
+    ``up_in_base``: the branch's direction at its base (None: vertical; the plane then contains it).
     """
     model = model or BranchModel(model_cfg)
     dense = load_or_build_dense_map(model, progress, rest=rest)
-    return SafetyMap(dense, np.asarray(base_in_base_m, dtype=float), length_m)
+    return SafetyMap(dense, np.asarray(base_in_base_m, dtype=float), length_m, up_in_base)
 
 
 @dataclass(frozen=True)

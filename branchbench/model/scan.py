@@ -25,6 +25,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from branchbench.errors import SolverError
+from branchbench.model import base_frame
+from branchbench.model.base_frame import base_rotation
 from branchbench.model.branch_model import BranchModel
 from branchbench.model.shape_basis import ShapeBasis
 
@@ -124,6 +126,7 @@ def fit_rest_shape(
     p_grasp_in_base: np.ndarray,
     grasp_arc_length_m: float,
     tangent_in_base: np.ndarray | None = None,
+    up_in_base: np.ndarray | None = None,
 ) -> RestFit:
     """The rest shape in ``model``'s basis nearest the scan (least squares of point-to-curve distances),
     clamped vertical at the base, with the grasp point at arc length L and, when ``tangent_in_base`` is
@@ -145,6 +148,8 @@ def fit_rest_shape(
             branch runs along the gripper's jaw axis. Without it the fitted tangent at the grasp point
             follows the last few noisy points, and a clamped grasp then reads the difference as a load at
             rest (a 3 mm scan gave up to 0.05 rad, enough to bias the online stiffness estimate by 17 %).
+        up_in_base: (3,) the branch's direction at its base, where the model is clamped; None: vertical.
+            The plane is then the one through the base that holds this direction and the grasp point.
 
     Raises:
         ValueError: the scan's shape, or a grasp point out of the branch's reach.
@@ -157,19 +162,18 @@ def fit_rest_shape(
     m = model.n_coeffs
     if q.ndim != 2 or q.shape[1] != 3 or len(q) < m or not np.isfinite(q).all():
         raise ValueError(f"scan_in_base must be a finite (M >= {m}, 3) array, got shape {q.shape}")
-    e_r, e_n = plane_axes(p, base)
+    Q = base_rotation(up_in_base)
+    e_r, e_up, e_n = base_frame.plane_axes(p, base, Q)
     rel_p = p - base
     if not L > 0 or float(np.linalg.norm(rel_p)) > L:
         raise ValueError(f"grasp point {np.round(p, 4).tolist()} is out of reach of L = {L} m")
-    tip = np.array([rel_p @ e_r, rel_p[2]]) / L
-    tip_angle = None if tangent_in_base is None else _in_plane_angle(tangent_in_base, e_r)
+    up = (lambda v: v[..., 2]) if Q is None else (lambda v: v @ e_up)  # the upright case exactly as before
+    tip = np.array([rel_p @ e_r, up(rel_p)]) / L
+    tip_angle = None if tangent_in_base is None else _in_plane_angle(tangent_in_base, e_r, e_up)
     rel = q - base
-    q_hat = np.column_stack([rel @ e_r, rel[:, 2]]) / L  # (M, 2) in the plane, L = 1
-    best: _Fit | None = None
-    for a0 in _starts(model, q_hat, tip):
-        fit = _gauss_newton(model.basis, a0, q_hat, tip, tip_angle)
-        if fit.converged and (best is None or fit.cost < best.cost):
-            best = fit
+    q_hat = np.column_stack([rel @ e_r, up(rel)]) / L  # (M, 2) in the plane, L = 1
+    fits = [_gauss_newton(model.basis, a0, q_hat, tip, tip_angle) for a0 in _starts(model, q_hat, tip)]
+    best = _best_fit(fits)
     if best is None:
         raise SolverError(
             f"rest-shape fit failed from every start (grasp point at {np.round(tip, 4).tolist()} L, "
@@ -179,7 +183,7 @@ def fit_rest_shape(
     points = model.curve(best.a)[model.basis.curve_idx] * L
     return RestFit(
         rest_coeffs=best.a,
-        points_in_base=lift(points, p, base),
+        points_in_base=base_frame.lift(points, p, base, Q),
         rms_error_m=float(np.sqrt(np.mean(d**2))),
         max_error_m=float(d.max()),
         out_of_plane_rms_m=float(np.sqrt(np.mean((rel @ e_n) ** 2))),
@@ -187,13 +191,30 @@ def fit_rest_shape(
     )
 
 
-def _in_plane_angle(t_in_base: np.ndarray, e_r: np.ndarray) -> float:
-    """The angle theta [rad] of a direction (3,) projected on the model's plane (atan2 of its vertical and
-    radial parts), as the force model reads a clamped gripper's tangent."""
+def _best_fit(fits: list[_Fit]) -> _Fit | None:
+    """The least-cost converged fit; if none converged, the least-cost one that meets the grasp-point
+    equalities (None: neither).
+
+    A branch the basis cannot follow (a real one that leaves its base far from the model's vertical
+    clamp) leaves a residual of centimetres, and Gauss-Newton on such a residual converges only linearly:
+    its steps are still shrinking after ``_GN_ITERATIONS``. Its last iterate is then the best shape found
+    that holds the grasp point, and its error is reported (:attr:`RestFit.rms_error_m`) as for any fit.
+    """
+    for usable in (lambda f: f.converged, lambda f: f.end_violation < _END_TOL):
+        chosen = [f for f in fits if usable(f)]
+        if chosen:
+            return min(chosen, key=lambda f: f.cost)
+    return None
+
+
+def _in_plane_angle(t_in_base: np.ndarray, e_r: np.ndarray, e_up: np.ndarray) -> float:
+    """The angle theta [rad] of a direction (3,) projected on the model's plane (atan2 of its parts along
+    the base's axis and radial), as the force model reads a clamped gripper's tangent."""
     t = np.asarray(t_in_base, dtype=float).reshape(3)
-    if not np.isfinite(t).all() or float(np.hypot(t @ e_r, t[2])) < 1e-9:
+    along = float(t[2]) if e_up[0] == 0.0 and e_up[1] == 0.0 else float(t @ e_up)
+    if not np.isfinite(t).all() or float(np.hypot(t @ e_r, along)) < 1e-9:
         raise ValueError(f"tangent_in_base {np.round(t, 4).tolist()} has no direction in the model's plane")
-    return math.atan2(float(t[2]), float(t @ e_r))
+    return math.atan2(along, float(t @ e_r))
 
 
 def curve_at(basis: ShapeBasis, a: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -237,6 +258,7 @@ class _Fit:
     residual: np.ndarray
     cost: float
     converged: bool
+    end_violation: float = math.inf  # largest violation of the grasp-point equalities at ``a`` (L = 1)
 
 
 def _starts(model: BranchModel, q: np.ndarray, tip: np.ndarray) -> list[np.ndarray]:
@@ -310,7 +332,7 @@ def _gauss_newton(
         sol = np.linalg.lstsq(kkt, -np.concatenate([grad, end]), rcond=None)[0]
         step, lam = sol[:m], sol[m:]
         if np.abs(step).max() < _STEP_TOL and np.abs(end).max() < _END_TOL:
-            return _Fit(a, e, f, True)
+            return _Fit(a, e, f, True, float(np.abs(end).max()))
         nu = 2.0 * float(np.abs(lam).max()) + 1e-12
         merit = f + nu * float(np.abs(end).sum())
         slope = min(float(grad @ step) - nu * float(np.abs(end).sum()), 0.0)  # merit's directional derivative
@@ -323,23 +345,14 @@ def _gauss_newton(
             alpha *= 0.5
             if alpha < _MIN_ALPHA:  # no decrease left to find: rounding, or a failed start
                 ok = np.abs(step).max() < _ROUNDING_STEP and np.abs(end).max() < _END_TOL
-                return _Fit(a, e, f, bool(ok))
+                return _Fit(a, e, f, bool(ok), float(np.abs(end).max()))
         a, at, f, end_at = a_new, at_new, f_new, end_new
-    return _Fit(a, at.c - q, f, False)
+    return _Fit(a, at.c - q, f, False, float(np.abs(violation(end_at, a)).max()))
 
 
 def plane_axes(p_grasp_in_base: np.ndarray, base_in_base_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The model's plane: the horizontal unit e_r from the base towards the grasp point (x when the grasp
-    point is above the base) and the plane's horizontal normal e_n = z x e_r, both (3,)."""
-    d = np.asarray(p_grasp_in_base, dtype=float) - np.asarray(base_in_base_m, dtype=float)
-    r = math.hypot(d[0], d[1])
-    e_r = np.array([d[0] / r, d[1] / r, 0.0]) if r > 1e-12 else np.array([1.0, 0.0, 0.0])
-    return e_r, np.array([-e_r[1], e_r[0], 0.0])
-
-
-def lift(points_xz: np.ndarray, p_grasp_in_base: np.ndarray, base_in_base_m: np.ndarray) -> np.ndarray:
-    """Planar (r, z) points (K, 2) [m] in the vertical plane through the base and the grasp point, as base
-    frame points (K, 3) [m] (as the task lifts a shape)."""
-    e_r, _ = plane_axes(p_grasp_in_base, base_in_base_m)
-    base = np.asarray(base_in_base_m, dtype=float)
-    return base + points_xz[:, :1] * e_r + points_xz[:, 1:2] * np.array([0.0, 0.0, 1.0])
+    """The upright model's plane: the horizontal unit e_r from the base towards the grasp point (x when the
+    grasp point is above the base) and the plane's horizontal normal e_n = z x e_r, both (3,)
+    (:func:`branchbench.model.base_frame.plane_axes` for a tilted base)."""
+    e_r, _, e_n = base_frame.plane_axes(p_grasp_in_base, base_in_base_m)
+    return e_r, e_n
