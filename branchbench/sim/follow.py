@@ -2,9 +2,10 @@
 
 Timing: physics runs in batches of ``mj_step(nstep=k)`` between events; events are control ticks
 (``servo.rate_hz``) and sensor samples (``sensing.rate_hz``), both integer multiples of the physics step.
-At every sensor sample the loop records the traces (:mod:`branchbench.sim.trace`), streams them to the trial
-log, and tests slip, the force stop and the goal region. The loop drives a :class:`FollowPlant`: the parts of
-a simulation it reads and commands.
+At every sensor sample the loop records the traces (:mod:`branchbench.sim.trace`, with the noise-free force
+and the rod's deformation energy, which decide nothing), streams them to the trial log, and tests slip, the
+force stop and the goal region. The loop drives a :class:`FollowPlant`: the parts of a simulation it reads and
+commands.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.errors import SimulationError
 from branchbench.model.force_level import force_level
+from branchbench.sim.deformation import deformation_energy_j, rod_springs
 from branchbench.sim.force_stop import ForceStop
 from branchbench.sim.results import FollowResult, FollowStatus
 from branchbench.sim.scene import Scene, check_warnings
@@ -106,6 +108,7 @@ class FollowRun:
         rate = self.cfg.sensing.rate_hz
         n_est = min(int(time_limit_s * rate) + 2, 20_000) + int(self.cfg.branch.slip_record_s * rate) + 2
         self.rec = Recorder(n_est, sim.scene.geometry.n_vertices if log is not None and sim.viewer else 0)
+        self.springs = rod_springs(sim.model, sim.scene.ids.segment_body)
         self.frames: list[np.ndarray] = []
         self.frame_t: list[float] = []
         self.steps_per_frame = max(1, round(1.0 / (record_qpos_hz * sim.dt_s))) if record_qpos_hz else 0
@@ -118,6 +121,7 @@ class FollowRun:
             )
         self.slip_until = -1
         self.slipped = False
+        self.held = -1  # samples taken before a slip released the branch (-1: no slip)
         self.above = 0
         self.peak_grasp = 0.0
         self.logged = 0  # samples already written to the log
@@ -176,10 +180,10 @@ class FollowRun:
         i = rec.n
         R_s = d.site_xmat[ids.sensor_site].reshape(3, 3)
         f_adr, t_adr = ids.force_adr, ids.torque_adr
-        w = sim.sensor.sample(
-            np.concatenate([d.sensordata[f_adr : f_adr + 3], d.sensordata[t_adr : t_adr + 3]]), R_s
-        )
-        rec.store(d, ids, w, R_s)
+        raw = np.concatenate([d.sensordata[f_adr : f_adr + 3], d.sensordata[t_adr : t_adr + 3]])
+        w = sim.sensor.sample(raw, R_s)
+        f_true = sim.sensor.compensate(raw, R_s)[:3] - sim.sensor.bias[:3]
+        rec.store(d, ids, w, R_s, f_true, deformation_energy_j(self.springs, d.qpos))
         if self.log is not None and rec.n - self.logged >= _LOG_EVERY_SAMPLES:
             # Stream to the log as we go: a killed process keeps all but the last chunk.
             log_samples(self.log, rec, self.logged, rec.n, sim.scene.joint_names, sim.viewer)
@@ -214,6 +218,7 @@ class FollowRun:
         sim, d, ids = self.sim, self.sim.data, self.sim.scene.ids
         sim.release_grasp()
         self.slipped = True
+        self.held = self.rec.n
         self.slip_until = self.k + max(1, round(self.cfg.branch.slip_record_s / sim.dt_s))
         d.ctrl[ids.arm_actuators] = d.qpos[ids.arm_qpos]
         sim.servo.reset(d.qpos[ids.arm_qpos])
@@ -267,6 +272,9 @@ class FollowRun:
             force_n=force,
             force_in_base_n=np.einsum("nij,nj->ni", rec.R_sensor[:n], force),
             torque_nm=rec.wrench[:n, 3:].copy(),
+            force_true_n=rec.force_true[:n].copy(),
+            deformation_energy_j=rec.energy_j[:n].copy(),
+            held_samples=n if self.held < 0 else self.held,
             steps=self.k,
             waypoints_reached=self.follower.index,
             slipped=self.slipped,

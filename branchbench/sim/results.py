@@ -58,6 +58,13 @@ class FollowResult:
     wall_time_s: float
     qpos_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (f,) video frame times [s]
     qpos_frames: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (f, nq) for video
+    #: (m, 3) the noise-free, unfiltered force at each sample, tared like the reading, sensor frame [N]: what
+    #: the wrench is without the FT300's noise and low-pass (a metric's input; it decides nothing).
+    force_true_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: (m,) the rod's elastic deformation energy at each sample (:mod:`branchbench.sim.deformation`) [J].
+    deformation_energy_j: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: Samples taken with the branch in the gripper: all m, or those up to the slip (0: none recorded).
+    held_samples: int = 0
 
     def __post_init__(self) -> None:
         for v in self.__dict__.values():

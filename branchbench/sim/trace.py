@@ -1,6 +1,7 @@
 """The traces of a follow: preallocated per-sample buffers, and their writing to the trial log.
 
-Every sensor sample stores the reading and the state it was taken in (grasp and tool poses, joints, the rod);
+Every sensor sample stores the reading and the state it was taken in (grasp and tool poses, joints, the rod,
+the noise-free wrist force and the rod's deformation energy);
 :func:`log_samples` streams a range of them to the MCAP trial log as wrench, poses and joint states (and, with
 a viewer attached, the viewer's /tf and markers).
 """
@@ -38,14 +39,26 @@ class Recorder:
         self.qd = np.empty((n, 6))
         self.effort = np.empty((n, 6))
         self.rod = np.empty((n, n_vertices, 3))  # rod vertices, for the viewer's markers [m]
+        self.force_true = np.empty((n, 3))  # noise-free, unfiltered tared force, sensor frame [N]
+        self.energy_j = np.empty(n)  # the rod's elastic deformation energy [J]
 
     def grow(self) -> None:
-        for name in ("t", "wrench", "R_sensor", "p_grasp", "p_tool", "q_tool", "q", "qd", "effort", "rod"):
+        names = ("t", "wrench", "R_sensor", "p_grasp", "p_tool", "q_tool", "q", "qd", "effort", "rod")
+        for name in (*names, "force_true", "energy_j"):
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.empty_like(a)]))
 
-    def store(self, d: mujoco.MjData, ids: SceneIds, wrench: np.ndarray, R_sensor: np.ndarray) -> None:
-        """Append one sample: the sensor reading and the state it was taken in."""
+    def store(
+        self,
+        d: mujoco.MjData,
+        ids: SceneIds,
+        wrench: np.ndarray,
+        R_sensor: np.ndarray,
+        force_true: np.ndarray,
+        energy_j: float,
+    ) -> None:
+        """Append one sample: the sensor reading, the state it was taken in, the true force (3,) [N] and the
+        rod's deformation energy [J]."""
         i = self.n
         self.t[i] = d.time
         self.wrench[i] = wrench
@@ -56,6 +69,8 @@ class Recorder:
         self.q[i] = d.qpos[ids.arm_qpos]
         self.qd[i] = d.qvel[ids.arm_dof]
         self.effort[i] = d.actuator_force[ids.arm_actuators]
+        self.force_true[i] = force_true
+        self.energy_j[i] = energy_j
         if self.rod.shape[1]:
             self.rod[i] = node_positions(d, ids.segment_body, ids.tip_site)
         self.n += 1
