@@ -323,7 +323,11 @@ class TrialRig:
         self, spec: TrialSpec, log: TrialLog | None = None, record_qpos_hz: float | None = None
     ) -> tuple[TrialResult, list[FollowResult], Simulation | None]:
         """:meth:`run`, also returning every follow of the trial (its traces, and qpos snapshots at
-        ``record_qpos_hz`` for a video) and the simulation it ran in (None: the trial never started)."""
+        ``record_qpos_hz`` for a video) and the simulation it ran in (None: the trial never started).
+
+        After the trial, the planners' wrist model is scored against the simulated force along its path
+        (:mod:`branchbench.experiment.model_error`: in none of the trial's times)."""
+        from branchbench.experiment.model_error import model_error
         from branchbench.experiment.trial import run_trial_detailed
 
         if self.task_error is not None:
@@ -350,6 +354,14 @@ class TrialRig:
             log,
             record_qpos_hz=record_qpos_hz,
             predictor=predictor,
+        )
+        error = model_error(follows, kit.wrist_model, self.cfg.branch.bending_stiffness_n_m2)
+        result = dataclasses.replace(
+            result,
+            model_error_median_n=error.median_n,
+            model_error_p90_n=error.p90_n,
+            model_error_median_pct=error.median_pct,
+            model_error_p90_pct=error.p90_pct,
         )
         if not self.cfg.campaign.goal_oracle:
             return result, follows, sim

@@ -46,6 +46,7 @@ from branchbench.model.grasp import flower_camera_angle_rad
 from branchbench.planning.plan import Plan
 from branchbench.planning.planner import Planner
 from branchbench.planning.predictive import Predictor
+from branchbench.sim.deformation import deformation_energy_j, rod_springs
 from branchbench.sim.flower import flower_on_rod
 from branchbench.sim.force_stop import ForceStop
 from branchbench.sim.results import FollowResult
@@ -187,8 +188,9 @@ class _TrialRun:
         self.planning_s = 0.0  # planner wall time [s] (recorded, never decides anything)
         self.counted_planning_s = 0.0  # planning compute the time limit counts [s] (module docstring)
         self.t0 = 0.0
-        self.start_force = math.nan
+        self.start_force = self.start_energy_j = math.nan
         self.cpu0 = time.process_time()
+        self.springs = rod_springs(sim.model, sim.scene.ids.segment_body)  # for the deformation energy
 
     # ------------------------------------------------------------------ the loop
     def execute(
@@ -202,9 +204,7 @@ class _TrialRun:
                 if not self._continues(res):
                     break
                 plan = self._recover(res, plan)
-        except BranchbenchError as err:
-            self.outcome, self.reason = "error", f"{type(err).__name__}: {err}"
-        except (FloatingPointError, np.linalg.LinAlgError, ValueError) as err:
+        except (BranchbenchError, FloatingPointError, np.linalg.LinAlgError, ValueError) as err:
             self.outcome, self.reason = "error", f"{type(err).__name__}: {err}"
         if self.log is not None:
             t_end = self.sim.time_s
@@ -219,6 +219,7 @@ class _TrialRun:
         """Settle at the start and make (or take) the first plan."""
         state = self.sim.reset_to_start(start, self.start_task.rest.quat_start_xyzw, rng=self.sensor_rng)
         self.t0, self.start_force = state.t_s, state.grasp_force_true_n
+        self.start_energy_j = deformation_energy_j(self.springs, self.sim.data.qpos)  # decides nothing
         if self.log is not None:
             self.sim.start_log(self.log)
             self.log.write_event(self.t0, "settled")
@@ -452,6 +453,9 @@ class _TrialRun:
         p_end = self.sim.p_grasp_in_base
         motion = self.sim.time_s - self.t0 if self.follows else 0.0
         moves = [m for m, _ in self.replan_moves]
+        started = math.isfinite(self.start_energy_j)  # the rod's deformation energy [J]: start, path, end
+        final_j = deformation_energy_j(self.springs, self.sim.data.qpos) if started else math.nan
+        path_j = [float(r.deformation_energy_j.max(initial=0.0)) for r in self.follows]
         return TrialResult(
             variant=self.spec.variant,
             start=self.spec.start,
@@ -490,4 +494,7 @@ class _TrialRun:
             ei_estimate_n_m2=self.predictor.estimate.mean_n_m2 if self.predictor is not None else math.nan,
             slip=bool(t.slipped),
             youngs_modulus_pa=float(self.cfg.branch.youngs_modulus_pa),
+            start_deformation_energy_j=self.start_energy_j,
+            peak_deformation_energy_j=max(self.start_energy_j, final_j, *path_j),  # NaN: never started
+            final_deformation_energy_j=final_j,
         )

@@ -13,6 +13,18 @@ from branchbench.experiment.trial_spec import TrialSpec
 
 OUTCOMES = ("success", "slip", "timeout", "no-plan", "stuck", "missed", "replan-limit", "error")
 
+#: Per-trial metrics added after trials tables were committed (issue 19, item 5): a table written before
+#: them lacks them, and reads them as NaN.
+METRIC_COLUMNS = (
+    "start_deformation_energy_j",
+    "peak_deformation_energy_j",
+    "final_deformation_energy_j",
+    "model_error_median_n",
+    "model_error_p90_n",
+    "model_error_median_pct",
+    "model_error_p90_pct",
+)
+
 
 @dataclass(frozen=True)
 class TrialResult:
@@ -58,6 +70,19 @@ class TrialResult:
     #: The simulation's least goal-region load at this trial's E, from the rig's oracle (NaN: no oracle;
     #: ``campaign.goal_oracle``) [N]. The planners never see it.
     goal_least_load_n: float = math.nan
+    #: The simulated branch's elastic deformation energy (:mod:`branchbench.sim.deformation`) after the start
+    #: settle, its peak along the executed path (every follow, replans and retreats included) and at the
+    #: end [J]. Measurements: they decide nothing.
+    start_deformation_energy_j: float = math.nan
+    peak_deformation_energy_j: float = math.nan
+    final_deformation_energy_j: float = math.nan
+    #: |F_model - F_sim| along the executed path: the planners' wrist-force model against the noise-free
+    #: simulated force, median and 90th percentile [N], and both over the median |F_sim| [%]
+    #: (:mod:`branchbench.experiment.model_error`; evaluated after the trial, in none of its times).
+    model_error_median_n: float = math.nan
+    model_error_p90_n: float = math.nan
+    model_error_median_pct: float = math.nan
+    model_error_p90_pct: float = math.nan
 
     def row(self) -> dict[str, Any]:
         return asdict(self)

@@ -70,13 +70,21 @@ def _csv_row_problem(row: dict[str, str], outcomes: Sequence[str]) -> str | None
     for name in ("success", "slip"):
         if row[name].strip().lower() not in _BOOL_TEXT:
             return f"{name} is {row[name]!r}, not True or False"
-    for name in _NUMERIC_COLUMNS:
+    for name in (*_NUMERIC_COLUMNS, *(c for c in _metric_columns() if c in row)):
         try:
             if row[name].strip():
                 float(row[name])
         except ValueError:
             return f"{name} is {row[name]!r}, not a number"
     return None
+
+
+def _metric_columns() -> tuple[str, ...]:
+    """The per-trial metrics a table may lack (written before they existed): read as NaN when absent,
+    checked as numbers when present (``TrialResult``'s ``METRIC_COLUMNS``)."""
+    from branchbench.experiment.trial_result import METRIC_COLUMNS
+
+    return METRIC_COLUMNS
 
 
 def _count_nonfinite(row: dict[str, str], counts: dict[str, int]) -> None:
@@ -121,7 +129,8 @@ def _truthy(s: pd.Series) -> pd.Series:
 
 
 def load_trials_csv(path: Path, ctx: RunContext) -> pd.DataFrame:
-    """Read and check ``trials.csv``; adds ``log_path`` (the trial's MCAP or "") and start_x/y/z if absent.
+    """Read and check ``trials.csv``; adds ``log_path`` (the trial's MCAP or ""), and start_x/y/z and the
+    per-trial metrics (NaN) if absent.
     ``attrs["nonfinite"]``: the NaN and Inf values written in each numeric column (see
     :func:`check_trials_csv`).
 
@@ -142,6 +151,9 @@ def load_trials_csv(path: Path, ctx: RunContext) -> pd.DataFrame:
     df["slip"] = _truthy(df["slip"])
     for c in ("start", "trial"):
         df[c] = pd.to_numeric(df[c], errors="coerce").fillna(0).astype(int)
+    for col in _metric_columns():
+        if col not in df.columns:
+            df[col] = math.nan
     for i, axis in enumerate("xyz"):
         col = f"start_{axis}"
         if col not in df.columns:
