@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 import branchbench.variants as public
 from branchbench.cli import app
 from branchbench.config.experiment import ExperimentConfig
-from branchbench.experiment.trial_result import TrialResult
+from branchbench.experiment.trial_result import METRIC_COLUMNS, TrialResult
 from branchbench.io import topics
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -127,7 +127,9 @@ def test_mcap_topics_are_unchanged(name: str, topic: str) -> None:
 
 @pytest.mark.parametrize("table", ["paper", "preloaded", "stiff", "unknown-stiffness"])
 def test_committed_trial_tables_have_the_code_s_columns(table: str) -> None:
-    """The committed trials.csv files were written by this code's TrialResult, column for column."""
+    """The committed trials.csv files were written by this code's TrialResult, column for column (a table
+    written before the per-trial metrics of issue 19, item 5, without those: the report reads them as NaN)."""
     with (ROOT / "results" / table / "trials.csv").open(newline="") as f:
         header = next(csv.reader(f))
-    assert header == list(TrialResult.__dataclass_fields__)
+    columns = list(TrialResult.__dataclass_fields__)
+    assert header in (columns, [c for c in columns if c not in METRIC_COLUMNS])
