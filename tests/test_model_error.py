@@ -1,20 +1,27 @@
 """The per-trial metrics of issue 19, item 5, on one smoke trial: the planners' wrist-force model against the
-simulated force (branchbench.experiment.model_error), and the rod's deformation energy in the row."""
+simulated force (branchbench.experiment.model_error), and the rod's deformation energy in the row; and a
+trials.csv written before them (branchbench.report.trials_csv)."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from branchbench.config.load import load_config
 from branchbench.config.overrides import with_overrides
+from branchbench.errors import InputFileError
 from branchbench.experiment.model_error import held_samples, model_error
 from branchbench.experiment.rig import TrialRig
-from branchbench.experiment.trial_result import TrialResult
+from branchbench.experiment.trial_result import METRIC_COLUMNS, TrialResult
 from branchbench.experiment.trial_spec import TrialSpec, trial_seed
 from branchbench.model.force_model import WristForceModel
+from branchbench.report.context import RunContext
+from branchbench.report.trials_csv import load_trials_csv
 from branchbench.sim.results import FollowResult
 
 
@@ -82,3 +89,32 @@ def test_deformation_energy_columns(trial: tuple[TrialRig, TrialResult, list[Fol
     assert peak == max(start, final, *(float(r.deformation_energy_j.max()) for r in follows))
     assert follows[0].deformation_energy_j[0] == pytest.approx(start, rel=1e-12)  # first sample: the start
     assert math.isfinite(final)
+
+
+def _old_table(tmp_path: Path, text_of: dict[str, str] | None = None) -> Path:
+    """A trials.csv of one committed paper row, written before the metrics columns (or with some set)."""
+    with (Path(__file__).parents[1] / "results" / "paper" / "trials.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        row = next(reader)
+        columns = [c for c in reader.fieldnames or () if c not in METRIC_COLUMNS]
+    row = {c: row[c] for c in columns} | (text_of or {})
+    path = tmp_path / "trials.csv"
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(row))
+        writer.writeheader()
+        writer.writerow(row)
+    return path
+
+
+def test_a_table_without_the_metrics_reads_them_as_nan(tmp_path: Path) -> None:
+    """A trials.csv written before these columns still loads, with NaN in each; present, they must be
+    numbers (everything else stays as strict as before)."""
+    ctx = RunContext(np.zeros(3), 0.03, 35.0, "per_axis", 60.0, np.zeros((1, 3)))
+    df = load_trials_csv(_old_table(tmp_path), ctx)
+    assert all(df[c].isna().all() for c in METRIC_COLUMNS)
+    assert (
+        load_trials_csv(_old_table(tmp_path, {"model_error_p90_n": "2.5"}), ctx)["model_error_p90_n"][0]
+        == 2.5
+    )
+    with pytest.raises(InputFileError, match="model_error_p90_n is 'lots', not a number"):
+        load_trials_csv(_old_table(tmp_path, {"model_error_p90_n": "lots"}), ctx)
