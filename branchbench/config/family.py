@@ -4,6 +4,7 @@ order; a campaign's start s (1-based) is the s-th of them."""
 from __future__ import annotations
 
 from pathlib import Path
+
 from branchbench.config.branch_generator import FILE_GLOB
 from branchbench.config.experiment import ExperimentConfig
 
