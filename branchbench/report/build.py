@@ -213,6 +213,7 @@ def _write_report(
         from branchbench.report.model_vs_sim import model_vs_sim_figure
 
         paths.append(model_vs_sim_figure(trials, ctx.config, out / "model_vs_sim.png"))
+    paths += _orchard_outputs(trials, ctx, out)
     checks = claims.check_claims(trials, ctx.threshold_n, ctx.slip_force_n, ctx.threshold_mode)
     info = {
         "source": where,
@@ -228,4 +229,26 @@ def _write_report(
     comparison = summary.comparison_markdown(trials, ctx.threshold_n, ctx.threshold_mode, jitter)
     write_text(summary_path, summary.summary_markdown(checks, trials, info, notes, comparison))
     paths.append(summary_path)
+    return paths
+
+
+def _orchard_outputs(trials: pd.DataFrame, ctx: RunContext, out: Path) -> list[Path]:
+    """orchard.md, orchard.json and the orchard figures when the run's config names a family of branch
+    files (``branch.family``); nothing otherwise."""
+    if ctx.config is None:
+        return []
+    from branchbench.config.family import family_files
+
+    files = family_files(ctx.config)
+    if not files:
+        return []
+    from branchbench.report.orchard import orchard_report, write_orchard
+    from branchbench.report.orchard_figures import write_orchard_figures
+
+    report = orchard_report(trials, ctx.config, files)
+    paths = write_orchard(report, out)
+    try:
+        paths += write_orchard_figures(trials, report, out)
+    except (OSError, ValueError) as err:
+        raise BranchbenchError(f"{out}: writing the orchard figures failed: {err}") from None
     return paths
