@@ -135,7 +135,8 @@ def test_a_name_is_the_packaged_config_and_a_path_is_a_file(tmp_path: Path, monk
 def test_unknown_name_lists_the_packaged_configs() -> None:
     with pytest.raises(
         ConfigError,
-        match=r"nope: no packaged config .*packaged: orchard, paper, preloaded, smoke, stiff, unknown-stiffness",
+        match=r"nope: no packaged config .*packaged: orchard, paper, preloaded, smoke, stiff, "
+        r"unknown-stiffness",
     ):
         load_config("nope")
 

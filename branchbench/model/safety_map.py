@@ -299,6 +299,9 @@ def load_or_build_dense_map(
     return dense
 
 
+Up = np.ndarray | None  # the branch's direction at its base (None: upright)
+
+
 class SafetyMap:
     """Zone and tip-force lookup for 3D grasp points of one branch.
 
@@ -311,11 +314,7 @@ class SafetyMap:
     """
 
     def __init__(
-        self,
-        dense: DenseMap,
-        base_in_base_m: np.ndarray,
-        length_m: float,
-        up_in_base: np.ndarray | None = None,
+        self, dense: DenseMap, base_in_base_m: np.ndarray, length_m: float, up_in_base: Up = None
     ) -> None:
         if length_m <= 0:
             raise ValueError(f"length_m must be positive, got {length_m}")
@@ -331,8 +330,7 @@ class SafetyMap:
         self._bx, self._by, self._bz = (float(v) for v in self.base_in_base_m)
 
     def planar(self, points_in_base: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(r, z, e_r): distance from the base's axis and height along it [m] (horizontal and vertical for
-        an upright branch), and the unit radial direction, in the model's frame."""
+        """(r, z, e_r): distance from the base's axis, height along it [m], and the unit radial direction."""
         d = to_model(np.asarray(points_in_base, dtype=float).reshape(-1, 3) - self.base_in_base_m, self._Q)
         r = np.hypot(d[:, 0], d[:, 1])
         e_r = d[:, :2] / np.maximum(r, 1e-12)[:, None]  # ~0 on the axis, where the force is vertical
@@ -390,9 +388,8 @@ class SafetyMap:
     def _zone_of_one(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`zone_of` for one point with Python scalars (numpy's per-call overhead dominates)."""
         code = self.zone_code(p)
-        dx, dy, dz = rotate_one(
-            self._to_model, float(p[0]) - self._bx, float(p[1]) - self._by, float(p[2]) - self._bz
-        )
+        dx, dy, dz = float(p[0]) - self._bx, float(p[1]) - self._by, float(p[2]) - self._bz
+        dx, dy, dz = rotate_one(self._to_model, dx, dy, dz)
         r = math.sqrt(dx * dx + dy * dy)
         L = self.length_m
         fr = min(max(r / L, 0.0), 1.0) * self._nr1
@@ -413,11 +410,8 @@ class SafetyMap:
 
     def zone_code(self, p_in_base: np.ndarray) -> int:
         """Zone code of one grasp point [m, base frame]: the planner's hot path (a few microseconds)."""
-        dx, dy, dz = (
-            float(p_in_base[0]) - self._bx,
-            float(p_in_base[1]) - self._by,
-            float(p_in_base[2]) - self._bz,
-        )
+        p = p_in_base
+        dx, dy, dz = float(p[0]) - self._bx, float(p[1]) - self._by, float(p[2]) - self._bz
         if self._to_model is not None:
             dx, dy, dz = rotate_one(self._to_model, dx, dy, dz)
         zh = dz / self.length_m
