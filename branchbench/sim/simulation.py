@@ -232,13 +232,19 @@ class Simulation:
         return lifted, shape.zone
 
     def _place_rod(self, p_grasp_in_base: np.ndarray) -> tuple[np.ndarray, str]:
-        """Put the rod at the start: its compiled rest shape, or (straight rest) on the model's curve."""
-        model_pts, zone = self._model_shape(p_grasp_in_base)
+        """Put the rod at the start: its compiled rest shape, or (straight rest) on the model's curve.
+
+        Returns the paper model's curve there and its zone; for a branch file, which that model does not
+        describe (a tilted base, a taper), the settled branch itself and the zone ``"unmodelled"``.
+        """
         rest = self.scene.rest_vertices_in_base
         if self.settled is not None:  # a branch file: at rest under gravity, as it was settled
             self._check_at_rest(self.settled.p_grasp_in_base, p_grasp_in_base)
             self.data.qpos[self.settled.qpos_adr] = self.settled.qpos
-            return model_pts, zone
+            return np.array(
+                self.settled.vertices_in_base[: self.scene.geometry.grasp_vertex + 1]
+            ), "unmodelled"
+        model_pts, zone = self._model_shape(p_grasp_in_base)
         if rest is not None:
             self._check_at_rest(rest[self.scene.geometry.grasp_vertex], p_grasp_in_base)
             return model_pts, zone  # qpos0 is the compiled (rest) shape
