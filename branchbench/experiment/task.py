@@ -278,10 +278,26 @@ def _natural_goal_rotation(model: BranchModel, cfg: ExperimentConfig, rest: Rest
     """Gripper at the goal on the moment-free tangent of this start's branch (straight when the branch's
     rest shape is straight; its base where this start's branch stands)."""
     goal = np.asarray(cfg.campaign.goal_m, dtype=float)
+    if cfg.scene.branch_up_in_base is not None:  # a branch file's branch: roll with it from the start
+        return _carried_rotation(rest, natural_rotation(model, cfg, rest, goal))
     if cfg.branch.rest_shape == "start":
         return natural_rotation(model, cfg, rest, goal)
     shape = _solve_at(model, cfg, goal, rest=None, base=rest.base_in_base_m)
     return grasp_rotation(tangent_of_shape(model, shape, goal, rest.base_in_base_m, base_turn(cfg)), goal)
+
+
+def _carried_rotation(rest: RestBranch, R_convention: np.ndarray) -> np.ndarray:
+    """The gripper at the goal as the branch carries it from its start orientation: the start's turned by
+    the least rotation from the start's tangent to the goal's (``R_convention``'s, -x of tool0).
+
+    The grasp convention (:func:`~branchbench.model.grasp.grasp_rotation`) picks the roll about the tangent
+    from the grasp point's place around the robot. For a branch that points at the robot, as a lateral shoot
+    grown toward the aisle does, that choice is near its degenerate case, and the start's and the goal's
+    rolls came out 120-180° apart on the generated branches: a turn the gripper would force on the branch,
+    which no bending asks for. A branch deflected without twist carries the gripper this way.
+    """
+    R_start = quat_xyzw_to_matrix(rest.quat_start_xyzw)
+    return rotation_between(-R_start[:, 0], -R_convention[:, 0]) @ R_start
 
 
 def _start_task(cfg: ExperimentConfig, task: TaskGeometry, rest: RestBranch, R_nat: np.ndarray) -> StartTask:
