@@ -1,0 +1,80 @@
+"""configs/orchard.toml at small size (issue 19, item 7): a campaign across a family of branch files runs
+from the packaged config, each branch its own start with its own goal, and its report has the orchard
+tables. The full campaign is results/orchard (scripts/reproduce.sh)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from branchbench.cli import app
+from branchbench.config.family import family_files
+from branchbench.config.load import load_config
+
+#: The smoke config's model and map sizes, so that the small campaign builds its maps in seconds.
+SMALL = [
+    "model.fourier_order=3",
+    "model.quadrature_points=32",
+    "model.curve_points=32",
+    "model.dense_r_cells=21",
+    "model.dense_z_cells=41",
+    "safety_map.samples=40",
+    "planner.max_iterations=3000",
+    "campaign.max_replans=3",
+    "campaign.goal_oracle=false",
+    "branch.segments=20",
+]
+
+
+def _sets(family: Path, out: Path) -> list[str]:
+    sets = [*SMALL, f'branch.family="{family}"', f'model.cache_dir="{out / "cache"}"']
+    return [a for s in sets for a in ("--set", s)]
+
+
+@pytest.fixture(scope="module")
+def family(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("family") / "fam"
+    result = CliRunner().invoke(app, ["branches", "generate", "--n", "2", "--seed", "5", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_orchard_config_is_the_shipped_family() -> None:
+    cfg = load_config("orchard")
+    files = family_files(cfg)
+    assert len(files) >= 30 and [f.name for f in files] == sorted(f.name for f in files)
+    assert cfg.campaign.goal_rule == "deflect" and cfg.branch.family == "orchard"
+
+
+def test_orchard_smoke_campaign_and_report(family: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    args = ["run-trials", "--config", "orchard", "--trials", "1", "--variants", "baseline,predictive"]
+    result = CliRunner().invoke(app, [*args, "--out", str(out), "--workers", "1", *_sets(family, out)])
+    assert result.exit_code == 0, result.output
+    rows = list(csv.DictReader((out / "trials.csv").open()))
+    assert sorted((r["variant"], r["start"]) for r in rows) == [
+        ("baseline", "1"),
+        ("baseline", "2"),
+        ("predictive", "1"),
+        ("predictive", "2"),
+    ]
+    by = {(r["variant"], r["start"]): r for r in rows}
+    for s in ("1", "2"):  # paired: one seed, one start (the branch's settled grasp point) per branch
+        assert by[("baseline", s)]["seed"] == by[("predictive", s)]["seed"]
+        assert by[("baseline", s)]["start_x"] == by[("predictive", s)]["start_x"]
+    starts = {tuple(float(by[("baseline", s)][k]) for k in ("start_x", "start_y", "start_z")) for s in "12"}
+    assert len(starts) == 2  # two branches, two starts
+    for r in rows:
+        assert r["outcome"] != "error", r["reason"]
+        d = float(r["euclidean_distance_m"])
+        assert 0.05 < d <= 0.6 + 1e-9  # the deflection goal: at most the drawn distance and its pull-back
+    report = CliRunner().invoke(app, ["report", str(out), "--out", str(tmp_path / "report")])
+    assert report.exit_code == 0, report.output
+    data = json.loads((tmp_path / "report" / "orchard.json").read_text())
+    assert np.isfinite(len(data))
+    assert (tmp_path / "report" / "orchard.md").read_text().count("|") > 10
