@@ -11,11 +11,12 @@
 #   6. a sweep of branch stiffness, 3.55-14.2 GPa          -> results/sweep-stiffness/
 #   7. what pointing the flower costs (load at the goal against the camera's direction)
 #                                                           -> results/calibration/camera_cost.csv
-#   8. check: the regenerated start-1 rows of results/paper/trials.csv equal the committed ones (outcomes and
+#   8. a campaign across 30 generated branches (issue 19)  -> results/orchard/   (configs/orchard.toml)
+#   9. check: the regenerated start-1 rows of results/paper/trials.csv equal the committed ones (outcomes and
 #      replans exactly, numbers to the 10 % measured between two machines; timing columns aside)
 # Creates .venv when absent and installs scripts/requirements-lock.txt into it (exact versions), then the
 # package without dependencies. RESUME=1 resumes interrupted campaigns instead of starting afresh;
-# WORKERS=N sets the worker count (default: all cores); EXTRA=0 runs only steps 1, 2 and 8 (about 40 min).
+# WORKERS=N sets the worker count (default: all cores); EXTRA=0 runs only steps 1, 2 and 9 (about 40 min).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -53,8 +54,9 @@ if [ "${EXTRA:-1}" = "1" ]; then
     "${CACHE[@]}" --trials "$SWEEP_TRIALS" --out results/sweep-stiffness $MODE ${WORKERS:+--workers "$WORKERS"}
   $BB report results/sweep-stiffness
   .venv/bin/python scripts/camera_cost.py --sim
+  campaign configs/orchard.toml results/orchard
 fi
 .venv/bin/python scripts/check_reproduction.py results/paper/trials.csv --starts 1
 echo "done in $(( $(date +%s) - start )) s: results/safety-map/, results/paper/, results/preloaded/," \
   "results/stiff/, results/unknown-stiffness/, results/flower-natural/, results/flower-cost/," \
-  "results/sweep-stiffness/"
+  "results/sweep-stiffness/, results/orchard/"
