@@ -18,6 +18,7 @@ from branchbench.config.branch_file import BranchFile, branch_from_dict
 from branchbench.config.branch_generator import family_texts, generate_family, write_family
 from branchbench.config.experiment import ExperimentConfig
 from branchbench.config.family import family_files
+from branchbench.experiment.trial_result import METRIC_COLUMNS
 from branchbench.report.orchard import (
     describe_branch,
     orchard_json,
@@ -31,15 +32,7 @@ from branchbench.report.orchard_figures import write_orchard_figures
 from branchbench.report.wilson import wilson_interval
 
 VARIANTS = ("baseline", "informed", "force-aware", "predictive")
-NEW_COLUMNS = (
-    "start_deformation_energy_j",
-    "peak_deformation_energy_j",
-    "final_deformation_energy_j",
-    "model_error_median_n",
-    "model_error_p90_n",
-    "model_error_median_pct",
-    "model_error_p90_pct",
-)
+NEW_COLUMNS = METRIC_COLUMNS  # the per-trial metrics an older trials.csv lacks
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
