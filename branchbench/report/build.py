@@ -209,16 +209,22 @@ def _write_report(
         paths += report_figures.write_figures(judged_logs, ctx, out)
     except (OSError, ValueError) as err:
         raise BranchbenchError(f"{out}: writing figures failed: {err}") from None
-    if ctx.config is not None and source == "trials.csv" and (trials["log_path"] != "").any():
+    cfg = ctx.config
+    one_rod = cfg is not None and cfg.branch.file is None and cfg.branch.family is None
+    if cfg is not None and one_rod and source == "trials.csv" and (trials["log_path"] != "").any():
+        # A branch file's branch is not the config's rod that figure models: its trials carry the planners'
+        # model error themselves (model_error_* columns)
         from branchbench.report.model_vs_sim import model_vs_sim_figure
 
-        paths.append(model_vs_sim_figure(trials, ctx.config, out / "model_vs_sim.png"))
+        paths.append(model_vs_sim_figure(trials, cfg, out / "model_vs_sim.png"))
     paths += _orchard_outputs(trials, ctx, out)
     checks = claims.check_claims(trials, ctx.threshold_n, ctx.slip_force_n, ctx.threshold_mode)
     info = {
         "source": where,
         "config": ctx.source,
-        "goal": "[" + ", ".join(f"{v:.3g}" for v in ctx.goal_m) + "] m",
+        "goal": "[" + ", ".join(f"{v:.3g}" for v in ctx.goal_m) + "] m"
+        if ctx.config is None or ctx.config.campaign.goal_rule == "fixed"
+        else f"one per branch ({ctx.config.campaign.goal_rule} rule, README)",
         "force bound": f"{ctx.threshold_n:g} N ({ctx.threshold_mode})",
         "slip force": f"{ctx.slip_force_n:g} N",
         "load the bound tests": ctx.load_basis or "not known (no config)",
