@@ -220,7 +220,7 @@ def _run_locked(
 
 
 def _prebuild_cache(
-    cfg: ExperimentConfig, variant_names: tuple[str, ...], executor: str
+    cfg: ExperimentConfig, variant_names: tuple[str, ...], executor: str = "local"
 ) -> TrialRig | FamilyRig:
     """Build the dense safety map(s) once in the parent so workers only read the cache; returns the rig.
 
