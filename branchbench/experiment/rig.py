@@ -75,8 +75,8 @@ class StartKit:
         wrist_model: The rest-aware wrist-force model of this start's branch.
         task_field: The predictive planner's orientation policy and predicted force (None when no variant
             predicts force).
-        perceived_rest: The rest shape the planners believe, fitted to a scan (None when no planner uses
-            one): :func:`branchbench.experiment.perception.perceive_rest`.
+        perceived_rest: The rest shape the planners believe, fitted to a scan (None for a straight rest
+            shape that no planner uses): :func:`branchbench.experiment.perception.perceive_rest`.
     """
 
     start_task: StartTask
@@ -108,7 +108,10 @@ def build_start_kit(
     """
     kinds = [variants.get(v) for v in variant_names]
     base = np.array(cfg.scene.branch_base_in_base_m)
-    perceived = perceive_rest(cfg, model, start_task) if _uses_rest(cfg, kinds) else None
+    # The scan is fitted whenever the branch has a rest shape, whatever the variants: the wrist model that
+    # scores a trial's model error (model_error_* columns) must not depend on which other variants run.
+    scanned = _uses_rest(cfg, kinds) or cfg.branch.rest_shape == "start"
+    perceived = perceive_rest(cfg, model, start_task) if scanned else None
     seen = None if perceived is None else perceived.rest_coeffs
     smap = None
     if any(k.zone_aware for k in kinds):
