@@ -344,7 +344,8 @@ def orchard_report(trials: pd.DataFrame, cfg: ExperimentConfig, files: Sequence[
         notes.append(
             f"{len(beyond)} trials have a start beyond the family's {len(files)} branch files: no descriptor."
         )
-    family = str(Path(files[0]).parent) if files else ""
+    # the config's name for it (a shipped family's name, or the path given): not this machine's directory
+    family = str(getattr(cfg.branch, "family", None) or (Path(files[0]).parent if files else ""))
     thr = float(cfg.sensing.threshold_n)
     return OrchardReport(
         family=family,
