@@ -276,6 +276,46 @@ def test_penalised_cost_is_length_plus_node_penalties(
     assert replan.cost == pytest.approx(length + penalties, rel=1e-9)
 
 
+@pytest.mark.parametrize("variant", ["baseline", "force-aware"])
+def test_a_start_inside_the_goal_region_is_its_own_plan(
+    variant: str, cfg: ExperimentConfig, planners: dict[str, Planner]
+) -> None:
+    """A replan that starts inside the accepted goal ball (R minus the margin) ends at once where it is, with
+    no sample drawn; a start just outside that ball still searches."""
+    planner, q = planners[variant], _quat(cfg)
+    goal = np.array(cfg.campaign.goal_m)
+    accepted = cfg.planner.goal_radius_m - cfg.planner.goal_margin_m
+    direction = np.array(cfg.campaign.starts_m[2]) - goal
+    direction /= np.linalg.norm(direction)
+    inside = goal + 0.999 * accepted * direction
+    state = SimpleNamespace(p_grasp_in_base=inside, quat_xyzw=q)
+    failed = [np.vstack([inside + 0.1 * direction, inside])]
+    here = planner.replan(state, failed, np.random.default_rng(0))
+    assert here.iterations == 0 and here.length_m == 0.0 and here.cost == 0.0
+    np.testing.assert_array_equal(here.p_grasp_in_base, inside[None, :])
+    assert quat_angle_rad(here.quat_xyzw[0], q) < 1e-9  # kept as it is (1e-9 rad: normalising q's digits)
+    outside = goal + 1.001 * accepted * direction
+    searched = planner.plan(outside, q, np.random.default_rng(0))
+    assert searched.iterations > 0 and searched.length_m > 0.0
+
+
+def test_penalty_weight_scales_eq8(
+    cfg: ExperimentConfig, smap: SafetyMap, planners: dict[str, Planner]
+) -> None:
+    """``planner.penalty_weight_m2`` multiplies every node's Eq. 8 penalty; 0 switches it off."""
+    zeta = [np.array([[0.5, 0.0, 0.5], [0.6, 0.0, 0.5]])]
+    r, eps = cfg.planner.penalty_radius_m, cfg.planner.penalty_epsilon_m
+    one, heavy, off = (FailedPathPenalty(zeta, r, eps, w) for w in (1.0, 0.25, 0.0))
+    q = (0.55, 0.03, 0.5)  # 0.0304 m from the path's nearest point
+    assert heavy(*q) == pytest.approx(0.25 * one(*q), rel=1e-12) and one(*q) > 0
+    assert off(*q) == 0.0 and off.count == 1
+    planner = Planner.from_config(with_overrides(cfg, {"planner.penalty_weight_m2": 0.0}), smap)
+    state = SimpleNamespace(p_grasp_in_base=np.array(cfg.campaign.starts_m[0]), quat_xyzw=_quat(cfg))
+    failed = planners["force-aware"].plan(state.p_grasp_in_base, state.quat_xyzw, np.random.default_rng(1))
+    unweighted = planner.replan(state, [failed.p_grasp_in_base], np.random.default_rng(2))
+    assert unweighted.cost == pytest.approx(unweighted.length_m, rel=1e-9)  # no penalty in the cost
+
+
 def test_unreachable_goal_fails_fast(cfg: ExperimentConfig, smap: SafetyMap) -> None:
     start = cfg.campaign.starts_m[0]
     # A corner of the workspace box 2.53 m from the branch base (L = 2 m).

@@ -31,7 +31,7 @@ KEYS_F253A8D = (
     "safety_map.samples safety_map.seed safety_map.out_dir planner.variant planner.step_m "
     "planner.neighbour_radius_m planner.goal_radius_m planner.edge_resolution_m planner.max_iterations "
     "planner.refine_iterations planner.refine_time_s planner.goal_bias planner.workspace_min_m "
-    "planner.workspace_max_m planner.penalty_radius_m planner.penalty_epsilon_m "
+    "planner.workspace_max_m planner.penalty_radius_m planner.penalty_epsilon_m planner.penalty_weight_m2 "
     "planner.waypoint_spacing_m planner.max_time_s planner.replan_refine_iterations "
     "planner.goal_margin_m planner.finish_at_goal_center planner.exit_grid_m servo.rate_hz servo.kp "
     "servo.damping servo.max_joint_speed_rad_s servo.max_tool_speed_m_s "

@@ -105,6 +105,12 @@ class PlannerConfig(Section):
     workspace_max_m: Vec3 = Field((1.0, 0.5, 0.9), description="Sampling box upper corner, base frame [m].")
     penalty_radius_m: float = Field(0.1, gt=0, description="Penalty radius r' around failed paths [m].")
     penalty_epsilon_m: float = Field(0.01, gt=0, description="Penalty epsilon [m] (c = 1/(d + eps)).")
+    penalty_weight_m2: float = Field(
+        1.0,
+        ge=0,
+        description="Weight w of the Eq. 8 penalty in a node's cost, c = w / (d + eps) [m^2, so c is in "
+        "metres of path]. 1: the paper's code, which adds 1/(d + eps) to a length (README, calibration).",
+    )
     waypoint_spacing_m: float = Field(0.02, ge=1e-3, description="Resampled waypoint spacing of a plan [m].")
     max_time_s: float | None = Field(
         None,

@@ -40,23 +40,32 @@ class EdgeCost(Protocol):
 
 
 class FailedPathPenalty:
-    """Paper Eq. 8 summed over failed paths: ``sum_k 1 / (min_i |q - zeta_k,i| + eps)`` over paths within r'.
+    """Paper Eq. 8 summed over failed paths: ``sum_k w / (min_i |q - zeta_k,i| + eps)`` over paths within r'.
 
     Args:
         failed_paths: Earlier paths zeta_k, each (m, 3) [m] (empty ones are ignored).
         radius_m: Penalty radius r' [m]: a path farther than this from q adds nothing.
         epsilon_m: eps [m], so the penalty stays finite on the path itself.
+        weight_m2: w [m^2], which makes the penalty a length [m] to add to the path's; 1 in the paper's
+            code. 0 switches the penalty off (the count stays).
 
     Attributes:
         count: Number of (non-empty) failed paths.
     """
 
-    def __init__(self, failed_paths: Sequence[np.ndarray], radius_m: float, epsilon_m: float) -> None:
+    def __init__(
+        self,
+        failed_paths: Sequence[np.ndarray],
+        radius_m: float,
+        epsilon_m: float,
+        weight_m2: float = 1.0,
+    ) -> None:
         paths = [np.asarray(z, dtype=float).reshape(-1, 3) for z in failed_paths]
         paths = [z for z in paths if z.shape[0] > 0]
         self.count = len(paths)
         self.radius_m = radius_m
         self.epsilon_m = epsilon_m
+        self.weight_m2 = weight_m2
         if paths:
             self.points = np.concatenate(paths)  # (M, 3) [m]
             self.starts = np.cumsum([0] + [z.shape[0] for z in paths[:-1]])  # (K,) first index of each path
@@ -65,8 +74,8 @@ class FailedPathPenalty:
             self.hi = self.points.max(axis=0) + radius_m
 
     def __call__(self, x: float, y: float, z: float) -> float:
-        """Penalty of a node at (x, y, z) [1/m]."""
-        if self.count == 0:
+        """Penalty of a node at (x, y, z) [m]."""
+        if self.count == 0 or self.weight_m2 == 0.0:
             return 0.0
         lo, hi = self.lo, self.hi
         if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]):
@@ -75,7 +84,9 @@ class FailedPathPenalty:
         d2 = np.einsum("ij,ij->i", d, d)
         dmin = np.sqrt(np.minimum.reduceat(d2, self.starts))  # (K,) [m]
         near = dmin <= self.radius_m
-        return float((1.0 / (dmin[near] + self.epsilon_m)).sum()) if near.any() else 0.0
+        if not near.any():
+            return 0.0
+        return self.weight_m2 * float((1.0 / (dmin[near] + self.epsilon_m)).sum())
 
 
 @dataclass(frozen=True)

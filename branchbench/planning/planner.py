@@ -41,10 +41,11 @@ Variants (``planner.variant``; :mod:`~branchbench.variants` holds what each chan
   (the paper's Fig. 3b; :class:`~branchbench.feasible_sets.InformedSet`). Samples are drawn from that set
   (box samples filtered with one vectorised map lookup per batch).
 * ``force-aware``: informed, plus :meth:`Planner.replan`: each new node within ``penalty_radius_m`` (r') of
-  an earlier failed path zeta gets ``c = 1 / (min dist(q, zeta) + penalty_epsilon_m)`` added to its cost
-  (paper Eq. 8), summed over all failed paths, so choose-parent and rewiring route the new path away from
-  the old ones. A node keeps its own penalty through rewires (it does not depend on the parent). A replan
-  starts at the current grasp position and orientation and may end anywhere in the goal region.
+  an earlier failed path zeta gets ``c = w / (min dist(q, zeta) + penalty_epsilon_m)`` added to its cost
+  (paper Eq. 8, weighted by ``penalty_weight_m2``), summed over all failed paths, so choose-parent and
+  rewiring route the new path away from the old ones. A node keeps its own penalty through rewires (it does
+  not depend on the parent). A replan starts at the current grasp position and orientation and may end
+  anywhere in the goal region; one that starts inside it ends there.
 
 Leaving an infeasible start. The start (and a replan's current state, which is often where the force got
 high) is accepted whatever its zone. If it is not feasible, the tree may leave it only downhill
@@ -265,7 +266,7 @@ class Planner:
         q_goal = self.quat_goal_xyzw if quat_goal_xyzw is None else _vec(quat_goal_xyzw, 4, "quat_goal_xyzw")
         feasible = self.feasible_set if feasible_set is None else feasible_set
         self.goal_region.check(feasible)
-        penalty = FailedPathPenalty(failed_paths, self.cfg.penalty_radius_m, self.cfg.penalty_epsilon_m)
+        penalty = self._penalty(failed_paths)
         objective = self.strategy.objective(self, penalty)
         if costs is not None:
             objective = Objective(
@@ -294,6 +295,11 @@ class Planner:
             goal_radius_m=self.cfg.goal_radius_m,
             failed_paths=penalty.count,
         )
+
+    def _penalty(self, failed_paths: Sequence[np.ndarray]) -> FailedPathPenalty:
+        """The Eq. 8 penalty of these failed paths, with the configured radius, epsilon and weight."""
+        c = self.cfg
+        return FailedPathPenalty(failed_paths, c.penalty_radius_m, c.penalty_epsilon_m, c.penalty_weight_m2)
 
     def replan(
         self,

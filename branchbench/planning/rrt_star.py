@@ -17,6 +17,10 @@ iteration it calls, in this order:
    ``done(it, first_it, first_t)`` once a solution exists or a time budget is set (the iteration budget
    is tested inline).
 
+A root that is already in the goal ball is the answer at once, before any sample: no path costs less than
+its zero, so refining could not improve it. A replan that starts inside the goal region (the arm unloaded
+there after a force stop) therefore ends where it is, as a plan ends at its first node inside the region.
+
 Choose parent (:func:`_parent_chooser`), rewire (:func:`_rewirer`) and the cheapest goal node
 (:class:`_GoalNodes`) are small functions of their own; the other steps are calls of the parts, and
 steering is four lines of arithmetic, left inline like the goal test.
@@ -158,9 +162,10 @@ def rrt_star(
     choose_parent, rewire = _parent_chooser(tree, rule, objective), _rewirer(tree, rule, objective)
     done, max_it = stop.checker(t0), stop.max_iterations
     clocked = stop.max_time_s is not None  # before the first solution only a time budget can stop early
-    (gx, gy, gz), goal_r2 = goal.centre.tolist(), goal.radius2
-    sqrt, step2 = math.sqrt, step_m * step_m
+    (gx, gy, gz), goal_r2, sqrt, step2 = goal.centre.tolist(), goal.radius2, math.sqrt, step_m * step_m
     found = _GoalNodes(tree.cost)
+    if goal.contains(*start.tolist()):  # 11 for the root: a start in G is its own path (module docstring)
+        return found.root(tree, t0)
     goal_nodes, improve = found.nodes, found.improve
     it, first_it, first_t = 0, -1, math.nan
     while it < max_it:  # 2: for i = 1 to N
@@ -308,6 +313,12 @@ class _GoalNodes:
             self.best = c
             self.best_node = next(g for g in self.nodes if cost[g] == c)
             self.history.append((it, c))
+
+    def root(self, tree: Tree, t0: float) -> SearchResult:
+        """The search's result when the root is a goal node: found at iteration 0, at cost 0."""
+        self.nodes.append(0)
+        self.improve(0)
+        return self.result(tree, 0, 0, time.perf_counter() - t0, t0)
 
     def result(self, tree: Tree, it: int, first_it: int, first_t: float, t0: float) -> SearchResult:
         """The search's result after ``it`` iterations (first solution at ``first_it``, ``first_t`` s after
