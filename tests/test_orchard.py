@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
@@ -51,11 +52,18 @@ def test_orchard_config_is_the_shipped_family() -> None:
     assert cfg.campaign.goal_rule == "deflect" and cfg.branch.family == "orchard"
 
 
-def test_orchard_smoke_campaign_and_report(family: Path, tmp_path: Path) -> None:
-    out = tmp_path / "run"
+@pytest.fixture(scope="module")
+def local_run(family: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small orchard campaign, baseline and predictive, one local worker."""
+    out = tmp_path_factory.mktemp("local") / "run"
     args = ["run-trials", "--config", "orchard", "--trials", "1", "--variants", "baseline,predictive"]
     result = CliRunner().invoke(app, [*args, "--out", str(out), "--workers", "1", *_sets(family, out)])
     assert result.exit_code == 0, result.output
+    return out
+
+
+def test_orchard_smoke_campaign_and_report(local_run: Path, tmp_path: Path) -> None:
+    out = local_run
     rows = list(csv.DictReader((out / "trials.csv").open()))
     assert sorted((r["variant"], r["start"]) for r in rows) == [
         ("baseline", "1"),
@@ -78,3 +86,20 @@ def test_orchard_smoke_campaign_and_report(family: Path, tmp_path: Path) -> None
     data = json.loads((tmp_path / "report" / "orchard.json").read_text())
     assert np.isfinite(len(data))
     assert (tmp_path / "report" / "orchard.md").read_text().count("|") > 10
+
+
+def test_a_family_sweep_on_dask_gives_the_local_rows(family: Path, local_run: Path, tmp_path: Path) -> None:
+    """A sweep over a family, run on a Dask LocalCluster (which ships every branch's prebuilt maps): its
+    point at the config's own bound gives the local campaign's rows exactly (timing columns aside)."""
+    pytest.importorskip("distributed")
+    out = tmp_path / "sweep"
+    args = ["sweep", "--config", "orchard", "--variants", "baseline", "--starts", "1", "--trials", "1"]
+    args += ["--executor", "dask", "--workers", "1", "--out", str(out), "--set", "sensing.threshold_n=40,45"]
+    result = CliRunner().invoke(app, [*args, *_sets(family, out)])
+    assert result.exit_code == 0, result.output
+    timing = ["compute_time_s", "planning_time_s", "trial_time_s"]
+    ref = pd.read_csv(local_run / "trials.csv").drop(columns=timing)
+    ref = ref[(ref.variant == "baseline") & (ref.start == 1)].reset_index(drop=True)
+    point = pd.read_csv(out / "sensing.threshold_n=40" / "trials.csv").drop(columns=timing)
+    pd.testing.assert_frame_equal(point, ref, check_dtype=False)
+    assert len(pd.read_csv(out / "sensing.threshold_n=45" / "trials.csv")) == 1
