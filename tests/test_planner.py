@@ -280,11 +280,11 @@ def test_penalised_cost_is_length_plus_node_penalties(
 def test_a_start_inside_the_goal_region_is_its_own_plan(
     variant: str, cfg: ExperimentConfig, planners: dict[str, Planner]
 ) -> None:
-    """A replan that starts inside the accepted goal ball (R minus the margin) ends at once where it is, with
-    no sample drawn; a start just outside that ball still searches."""
+    """A replan that starts inside the goal region (within R: the arm stands still, so the servo's margin
+    does not apply) ends at once where it is, with no sample drawn; a start just outside R searches."""
     planner, q = planners[variant], _quat(cfg)
     goal = np.array(cfg.campaign.goal_m)
-    accepted = cfg.planner.goal_radius_m - cfg.planner.goal_margin_m
+    accepted = cfg.planner.goal_radius_m
     direction = np.array(cfg.campaign.starts_m[2]) - goal
     direction /= np.linalg.norm(direction)
     inside = goal + 0.999 * accepted * direction

@@ -33,7 +33,7 @@ class GoalRegion:
         variant: The planner variant (for messages).
 
     Attributes:
-        ball: The goal ball the searches accept (radius R minus the margin).
+        ball: The goal ball the searches accept (radius R minus the margin; a start within R has arrived).
     """
 
     def __init__(
@@ -47,7 +47,7 @@ class GoalRegion:
     ) -> None:
         self.centre = centre
         self.radius_m = radius_m
-        self.ball = GoalBall(centre, radius_m - margin_m)
+        self.ball = GoalBall(centre, radius_m - margin_m, start_radius_m=radius_m)
         self.own_set = own_set
         self.edges = edges
         self.variant = variant

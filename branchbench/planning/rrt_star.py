@@ -17,9 +17,10 @@ iteration it calls, in this order:
    ``done(it, first_it, first_t)`` once a solution exists or a time budget is set (the iteration budget
    is tested inline).
 
-A root that is already in the goal ball is the answer at once, before any sample: no path costs less than
-its zero, so refining could not improve it. A replan that starts inside the goal region (the arm unloaded
-there after a force stop) therefore ends where it is, as a plan ends at its first node inside the region.
+A root that is already in the goal region (the ball's start radius: R itself, since the arm stands still
+there) is the answer at once, before any sample: no path costs less than its zero, so refining could not
+improve it. A replan that starts inside the goal region (the arm unloaded there after a force stop)
+therefore ends where it is, as a plan ends at its first node inside the region.
 
 Choose parent (:func:`_parent_chooser`), rewire (:func:`_rewirer`) and the cheapest goal node
 (:class:`_GoalNodes`) are small functions of their own; the other steps are calls of the parts, and
@@ -51,18 +52,25 @@ from branchbench.planning.spatial_index import SpatialIndex
 class GoalBall:
     """The goal region the search accepts: the ball of ``radius_m`` around ``centre`` (3,) [m].
 
-    The loop tests membership inline, ``|q - centre|^2 <= radius2`` in Python floats, every iteration.
+    The loop tests membership inline, ``|q - centre|^2 <= radius2`` in Python floats, every iteration. A
+    start (the root) is tested against ``start_radius_m`` (default ``radius_m``): the arm stands still there,
+    so the margin that keeps a moving servo's final error inside the region is not needed.
     """
 
-    def __init__(self, centre: np.ndarray, radius_m: float) -> None:
+    def __init__(self, centre: np.ndarray, radius_m: float, start_radius_m: float | None = None) -> None:
         self.centre = np.array(centre, dtype=float)
         self.radius_m = float(radius_m)
         self.radius2 = self.radius_m**2
+        self.start_radius_m = self.radius_m if start_radius_m is None else float(start_radius_m)
 
     def contains(self, x: float, y: float, z: float) -> bool:
         cx, cy, cz = self.centre.tolist()
         dx, dy, dz = x - cx, y - cy, z - cz
         return dx * dx + dy * dy + dz * dz <= self.radius2
+
+    def holds_start(self, start: np.ndarray) -> bool:
+        """Whether a search from ``start`` (3,) [m] has arrived before it begins."""
+        return float(np.linalg.norm(np.asarray(start, dtype=float) - self.centre)) <= self.start_radius_m
 
 
 @dataclass(frozen=True)
@@ -164,7 +172,7 @@ def rrt_star(
     clocked = stop.max_time_s is not None  # before the first solution only a time budget can stop early
     (gx, gy, gz), goal_r2, sqrt, step2 = goal.centre.tolist(), goal.radius2, math.sqrt, step_m * step_m
     found = _GoalNodes(tree.cost)
-    if goal.contains(*start.tolist()):  # 11 for the root: a start in G is its own path (module docstring)
+    if goal.holds_start(start):  # 11 for the root: a start in G is its own path (module docstring)
         return found.root(tree, t0)
     goal_nodes, improve = found.nodes, found.improve
     it, first_it, first_t = 0, -1, math.nan
