@@ -108,18 +108,31 @@ def test_curved_branch_in_a_vertical_plane_is_in_plane() -> None:
     assert d.out_of_plane_turn_deg == pytest.approx(0.0, abs=1e-6)
 
 
-def test_sideways_bow_is_its_out_of_plane_distance_and_taper_at_the_grasp() -> None:
-    # A quadratic through base, a midpoint 5 cm to the side and the tip; symmetric: the farthest point is
-    # the midpoint (1 mm samples: a parabola's top is missed by < 1e-7 m there).
+def test_a_planar_branch_in_a_tilted_plane_is_in_the_models_plane() -> None:
+    # A quadratic through base, a midpoint 5 cm to the side and the tip is planar, in a tilted plane that
+    # holds its base tangent: the model clamped along that tangent lives in it (the vertical plane through
+    # the base and the tip would put the midpoint 5 cm out of it).
     d = describe_branch(_branch([[0.0, 0.0, 0.0], [-0.3, 0.05, 0.1], [-0.6, 0.0, 0.2]]), tip_length_m=0.0)
-    assert d.out_of_plane_max_m == pytest.approx(0.05, abs=1e-6)
-    # The tangent turns from +a to -a out of the plane, a = asin(t(0) . n) with t(0) ∝ (-0.3, 0.1, 0.1) the
-    # quadratic's end tangent; y' is linear in u, so the angle is monotonic: its total variation is 2 a [deg].
-    a = math.degrees(math.asin(0.1 / math.sqrt(0.3**2 + 0.1**2 + 0.1**2)))
-    assert d.out_of_plane_turn_deg == pytest.approx(2 * a, rel=1e-3)  # ends sampled exactly: float error only
+    assert d.out_of_plane_max_m == pytest.approx(0.0, abs=1e-9)  # float error of the spline's points only
+    assert d.out_of_plane_turn_deg == pytest.approx(0.0, abs=1e-6)
     tip = 0.1
     g = describe_branch(_branch([[0.0, 0.0, 0.0], [-0.8, 0.0, 0.0]]), tip_length_m=tip)
     assert g.taper_ratio == pytest.approx(8.0 / (4.0 + 4.0 * tip / 0.8), rel=1e-9)  # r linear in s
+
+
+def test_out_of_plane_is_the_branchs_own_turned_with_it() -> None:
+    """A twisted cubic (four points not in a plane) is out of the model's plane, by the same amount however
+    the whole branch is turned about its base (the plane turns with the base direction and the chord)."""
+    pts = np.array([[0.0, 0.0, 0.0], [-0.2, 0.05, 0.15], [-0.45, -0.04, 0.25], [-0.7, 0.03, 0.3]])
+    d = describe_branch(_branch(pts.tolist()), tip_length_m=0.05)
+    assert d.out_of_plane_max_m > 1e-3 and d.out_of_plane_turn_deg > 1.0
+    a, b = 0.7, -0.4  # a turn about z, then about x
+    rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(b), -math.sin(b)], [0.0, math.sin(b), math.cos(b)]])
+    turned = describe_branch(_branch((pts @ (rx @ rz).T).tolist()), tip_length_m=0.05)
+    # The same spline, turned: equal up to float rounding and the 1 mm sampling of the largest distance.
+    assert turned.out_of_plane_max_m == pytest.approx(d.out_of_plane_max_m, rel=1e-6)
+    assert turned.out_of_plane_turn_deg == pytest.approx(d.out_of_plane_turn_deg, rel=1e-6)
 
 
 def test_family_files_sorted_and_empty_without_family(family: list[Path]) -> None:

@@ -12,9 +12,11 @@ simulation compiles, :class:`branchbench.geometry.centreline.Centreline`) and it
 * ``length_m``: arc length of the centreline, base to free tip [m].
 * ``grasp_arc_length_m``: ``length_m - branch.tip_length_m``, where the simulation grasps it [m].
 * ``taper_ratio``: r(0) / r(s_grasp) [-]: how much thinner the branch is at the grasp than at its base.
-* ``out_of_plane_max_m``: the planar model lives in the vertical plane through the base (the first
-  centreline point) and the grasp point; the largest distance of the centreline, base to grasp, from that
-  plane [m] (NaN when the grasp point is straight above or below the base: no such plane).
+* ``out_of_plane_max_m``: the planar model, clamped along the branch's direction at its base
+  (:mod:`branchbench.model.base_frame`), lives in the plane through the base (the first centreline point)
+  spanned by that direction and the chord to the grasp point; the largest distance of the centreline, base
+  to grasp, from that plane [m] (0 for a straight branch). The true rest tangent is used: the planners'
+  scan estimates it within its noise.
 * ``out_of_plane_turn_deg``: the total variation of the tangent's angle out of that plane,
   ``∫ |d/ds asin(t(s) · n)| ds`` base to grasp [deg] (t the unit tangent, n the plane's normal): 0 for a
   branch in the plane, about the heading turn times cos(elevation) for the generator's shoots.
@@ -162,12 +164,12 @@ def describe_branch(
 
 def _out_of_plane(p_in_base: np.ndarray, t_in_base: np.ndarray) -> tuple[float, float]:
     """(largest distance [m], total turn [deg]) of points (n, 3) and unit tangents (n, 3), base to grasp,
-    from the vertical plane through the first and last point."""
-    chord = p_in_base[-1] - p_in_base[0]
-    horizontal = math.hypot(chord[0], chord[1])
-    if horizontal < 1e-9:
-        return math.nan, math.nan
-    normal = np.array([-chord[1], chord[0], 0.0]) / horizontal
+    from the model's plane: through the first point, spanned by the first tangent and the chord (0 and 0
+    for a straight branch, which lies in every such plane)."""
+    cross = np.cross(t_in_base[0], p_in_base[-1] - p_in_base[0])
+    if float(np.linalg.norm(cross)) < 1e-12:
+        return 0.0, 0.0
+    normal = cross / np.linalg.norm(cross)
     distance = (p_in_base - p_in_base[0]) @ normal  # (n,) [m]
     angle = np.arcsin(np.clip(t_in_base @ normal, -1.0, 1.0))  # (n,) [rad]
     return float(np.abs(distance).max()), float(np.degrees(np.abs(np.diff(angle)).sum()))
@@ -405,8 +407,8 @@ def _branch_lines(report: OrchardReport) -> list[str]:
         "## Branches",
         "",
         "Start s is the s-th branch file. Taper: r(0) / r(s_grasp). Out of plane: of the rest centreline, "
-        "base to grasp, from the vertical plane through the base and the grasp point (largest distance; "
-        "total turn of the tangent's angle out of the plane).",
+        "base to grasp, from the model's plane (through the base, spanned by the branch's direction there "
+        "and the grasp point; largest distance, total turn of the tangent's angle out of it).",
         "",
         "| start | file | name | species | length [m] | grasp arc [m] | taper [-] | out of plane [mm] "
         "| out-of-plane turn [deg] |",
