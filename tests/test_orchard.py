@@ -16,6 +16,9 @@ from typer.testing import CliRunner
 from branchbench.cli import app
 from branchbench.config.family import family_files
 from branchbench.config.load import load_config
+from branchbench.config.overrides import apply_sets, parse_set
+from branchbench.experiment import family_rig
+from branchbench.experiment.rig import TrialRig
 
 #: The smoke config's model and map sizes, so that the small campaign builds its maps in seconds.
 SMALL = [
@@ -103,3 +106,24 @@ def test_a_family_sweep_on_dask_gives_the_local_rows(family: Path, local_run: Pa
     point = pd.read_csv(out / "sensing.threshold_n=40" / "trials.csv").drop(columns=timing)
     pd.testing.assert_frame_equal(point, ref, check_dtype=False)
     assert len(pd.read_csv(out / "sensing.threshold_n=45" / "trials.csv")) == 1
+
+
+def test_prebuild_builds_only_the_branches_asked_for(
+    family: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Dask ships the maps of the branches its trials run on: prebuilding start 2 builds branch 2's rig
+    only (the maps themselves are shared when the model's settings are: one key for the whole family)."""
+    sets = [*SMALL, f'branch.family="{family}"', f'model.cache_dir="{tmp_path / "cache"}"']
+    cfg = apply_sets(load_config("orchard"), [parse_set(s) for s in sets])
+    built: list[Path] = []
+
+    def record(r: TrialRig) -> list[str]:
+        built.append(Path(str(r.cfg.branch.file)))
+        return ["k"]
+
+    monkeypatch.setattr(family_rig, "prebuild_dense_maps", record)
+    rig = family_rig.FamilyRig(cfg, ("informed",))
+    assert rig.prebuild([2, 2]) == ["k"]
+    assert built == [family_files(cfg)[1]]
+    rig.prebuild()
+    assert built[1:] == list(family_files(cfg))

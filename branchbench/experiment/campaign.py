@@ -195,7 +195,8 @@ def _run_locked(
     workers = workers or os.cpu_count() or 1
     names = _names(todo)  # the variants the workers' rigs build
     if todo:
-        rig = _prebuild_cache(cfg, names, executor)  # the dense maps once here; workers read the cache
+        starts = [spec.start for spec in todo]
+        rig = _prebuild_cache(cfg, names, executor, starts)  # the dense maps once here; workers read them
         if executor == "dask":
             from branchbench.experiment.campaign_dask import run_dask
 
@@ -220,18 +221,22 @@ def _run_locked(
 
 
 def _prebuild_cache(
-    cfg: ExperimentConfig, variant_names: tuple[str, ...], executor: str = "local"
+    cfg: ExperimentConfig,
+    variant_names: tuple[str, ...],
+    executor: str = "local",
+    starts: Sequence[int] | None = None,
 ) -> TrialRig | FamilyRig:
     """Build the dense safety map(s) once in the parent so workers only read the cache; returns the rig.
 
     A family's branches each have their own maps: local workers build them as they reach each branch (in
-    parallel), and only Dask workers, which share no cache with the parent, get them all built here first.
+    parallel), and only Dask workers, which share no cache with the parent, get those of the branches of
+    ``starts`` (None: all) built here first.
     """
     from branchbench.experiment.family_rig import make_rig, prebuild_maps
 
     rig = make_rig(cfg, variant_names)
     if cfg.branch.family is None or executor == "dask":
-        prebuild_maps(rig)
+        prebuild_maps(rig, starts)
     return rig
 
 

@@ -28,7 +28,7 @@ import shutil
 import tempfile
 import threading
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -168,11 +168,14 @@ def _worker_name() -> str:
 
 
 # --------------------------------------------------------------------------------------- the client
-def dense_map_files(cfg: ExperimentConfig, rig: TrialRig | FamilyRig) -> dict[str, bytes]:
-    """The dense-map cache files the trials of ``rig`` read, by file name (built when missing)."""
+def dense_map_files(
+    cfg: ExperimentConfig, rig: TrialRig | FamilyRig, starts: Sequence[int] | None = None
+) -> dict[str, bytes]:
+    """The dense-map cache files the trials of ``rig`` at ``starts`` (None: all) read, by file name (built
+    when missing)."""
     from branchbench.experiment.family_rig import prebuild_maps
 
-    keys = prebuild_maps(rig)
+    keys = prebuild_maps(rig, starts)
     if keys and cfg.model.cache_dir is None:  # run_campaign sets it (config.with_default_cache)
         raise ValueError("dense_map_files: model.cache_dir is unset, so there are no cache files to ship")
     files = {}
@@ -245,7 +248,8 @@ def run_dask(
 
         version, digest, data = branchbench.__version__, cfg.digest(), cfg.to_dict()
         check_workers(client, data, version, digest, f"--address {address}" if address else "LocalCluster")
-        [maps] = client.scatter([dense_map_files(cfg, rig)], broadcast=True, hash=False)
+        starts = [spec.start for spec in todo]
+        [maps] = client.scatter([dense_map_files(cfg, rig, starts)], broadcast=True, hash=False)
         parent = None if address else os.getpid()  # LocalCluster workers are our children
         run = uuid.uuid4().hex[:8]  # task keys unique on a scheduler shared by several campaigns
         spec_of = {}

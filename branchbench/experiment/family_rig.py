@@ -63,10 +63,11 @@ class FamilyRig:
         result, follows, sim = rig.run_detailed(dataclasses.replace(spec, start=1), log, record_qpos_hz)
         return dataclasses.replace(result, start=spec.start), follows, sim
 
-    def prebuild(self) -> list[str]:
-        """Build (or load) every branch's dense maps (:func:`prebuild_dense_maps`); their keys, in order."""
+    def prebuild(self, starts: Sequence[int] | None = None) -> list[str]:
+        """Build (or load) the dense maps (:func:`prebuild_dense_maps`) of the branches of ``starts``
+        (1-based; None: every branch); their keys, in order."""
         keys: dict[str, None] = {}
-        for start in range(1, len(self.files) + 1):
+        for start in sorted(set(starts)) if starts is not None else range(1, len(self.files) + 1):
             keys.update(dict.fromkeys(prebuild_dense_maps(self.branch_rig(start))))
         return list(keys)
 
@@ -78,6 +79,6 @@ def make_rig(cfg: ExperimentConfig, variant_names: Sequence[str] | None = None) 
     return TrialRig(cfg, variant_names=variant_names)
 
 
-def prebuild_maps(rig: TrialRig | FamilyRig) -> list[str]:
-    """Build (or load) every dense map the rig's trials read; their cache keys."""
-    return rig.prebuild() if isinstance(rig, FamilyRig) else prebuild_dense_maps(rig)
+def prebuild_maps(rig: TrialRig | FamilyRig, starts: Sequence[int] | None = None) -> list[str]:
+    """Build (or load) every dense map the rig's trials of ``starts`` read (None: all); their cache keys."""
+    return rig.prebuild(starts) if isinstance(rig, FamilyRig) else prebuild_dense_maps(rig)
