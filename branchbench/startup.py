@@ -6,8 +6,9 @@ the process was started as the ``branchbench`` command (never when the package i
 so a notebook's Ctrl-C is left alone), ``branchbench/__init__.py`` calls :func:`guard`, which replaces
 Python's SIGINT handler by one that
 
-- during an import (an ``importlib`` frame on the main thread's stack) writes one line and exits 130 at
-  once: nothing has been written yet that needs cleaning up;
+- during an import (an ``importlib`` frame on the main thread's stack), or in ``runpy`` itself between the
+  package's import and ``__main__`` (``python -m branchbench``), writes one line and exits 130 at once:
+  nothing has been written yet that needs cleaning up;
 - anywhere else raises KeyboardInterrupt as Python's own handler does, so that the campaign can stop its
   workers and keep its finished rows; typer turns it into exit 130 and the CLI prints the same line.
 
@@ -36,6 +37,9 @@ HOLD_S = 30.0
 
 
 def _on_sigint(signum: int, frame: FrameType | None) -> None:
+    if frame is not None and frame.f_code.co_filename.startswith("<frozen runpy"):
+        os.write(2, (MESSAGE + "\n").encode())  # between the package's import and __main__: nothing to clean
+        os._exit(EXIT_INTERRUPTED)
     f = frame
     while f is not None:
         if f.f_code.co_filename.startswith("<frozen importlib"):
